@@ -1,0 +1,5 @@
+import sys
+
+from salientvo.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,40 @@
+"""The ``salientvo`` command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from salientvo import __version__
+from salientvo.cli import selfcheck
+from salientvo.cli.runtime import tune_allocator
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="salientvo",
+        description="Salient sparse visual odometry with pose-only supervision.",
+    )
+    parser.add_argument("--version", action="version", version=f"salientvo {__version__}")
+    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
+    selfcheck.add_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "handler"):
+        parser.print_help()
+        return 2
+    tune_allocator()
+    try:
+        return int(args.handler(args))
+    except KeyboardInterrupt:
+        print("salientvo: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""Alignment of corresponding 3D positions: Umeyama's SE(3) and Sim(3), and scale only.
+
+Conventions match evo (the field's reference tool) so that figures are comparable:
+
+* ``se3``: rotation and translation minimising Σ‖y − (R x + t)‖²;
+* ``sim3``: also a scale, ``y ≈ s R x + t`` (Umeyama 1991, eq. 40–42);
+* ``scale``: the Sim(3) solution's scale ``s`` alone, applied about the origin (``y ≈ s x``),
+  which is what ``evo_ape --correct_scale`` without ``--align`` does;
+* ``none``: the identity.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+import torch
+
+from salientvo.geometry.lie import Sim3, matrix_to_quat
+
+
+class Alignment(StrEnum):
+    SIM3 = "sim3"
+    SE3 = "se3"
+    SCALE = "scale"
+    NONE = "none"
+
+
+class AlignmentError(ValueError):
+    """The positions do not determine the requested alignment (too few or degenerate)."""
+
+
+def _check_positions(x: torch.Tensor, y: torch.Tensor) -> None:
+    if x.ndim != 2 or x.shape[-1] != 3 or x.shape != y.shape:
+        raise ValueError(
+            f"source and target positions must both have shape (N, 3), got {tuple(x.shape)} and "
+            f"{tuple(y.shape)}"
+        )
+
+
+def umeyama(source: torch.Tensor, target: torch.Tensor, with_scale: bool = True) -> Sim3:
+    """The similarity (scale fixed to 1 unless ``with_scale``) that maps ``source`` onto
+    ``target`` in the least-squares sense. Positions are (N, 3); computed in float64."""
+    _check_positions(source, target)
+    n = source.shape[0]
+    if n < 3:
+        raise AlignmentError(f"alignment needs at least 3 corresponding positions, got {n}")
+    x = source.to(torch.float64)
+    y = target.to(torch.float64)
+    mean_x, mean_y = x.mean(0), y.mean(0)
+    xc, yc = x - mean_x, y - mean_y
+    var_x = (xc * xc).sum() / n
+    cov = yc.T @ xc / n
+    U, D, Vh = torch.linalg.svd(cov)
+    eps = torch.finfo(torch.float64).eps
+    if int((eps * max(float(D[0]), 1.0) < D).sum()) < 2 or float(var_x) <= eps:
+        raise AlignmentError("positions are degenerate (collinear or coincident): cannot align")
+    S = torch.ones(3, dtype=torch.float64)
+    if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0:
+        S[2] = -1.0
+    R = U @ torch.diag(S) @ Vh
+    s = (D * S).sum() / var_x if with_scale else torch.tensor(1.0, dtype=torch.float64)
+    t = mean_y - s * (R @ mean_x)
+    return Sim3.from_parts(t, matrix_to_quat(R), s)
+
+
+def align_positions(source: torch.Tensor, target: torch.Tensor, mode: Alignment | str) -> Sim3:
+    """The transform of the requested ``mode`` that best maps ``source`` onto ``target``."""
+    mode = Alignment(mode)
+    if mode is Alignment.NONE:
+        _check_positions(source, target)
+        return Sim3.identity(dtype=torch.float64)
+    if mode is Alignment.SE3:
+        return umeyama(source, target, with_scale=False)
+    sim3 = umeyama(source, target, with_scale=True)
+    if mode is Alignment.SIM3:
+        return sim3
+    identity = Sim3.identity(dtype=torch.float64)
+    return Sim3(torch.cat([identity.data[:7], sim3.data[7:]]))
