@@ -25,8 +25,9 @@ def check_intrinsics(intrinsics: torch.Tensor, name: str = "intrinsics") -> None
     if not isinstance(intrinsics, torch.Tensor):
         raise TypeError(f"{name} must be a torch.Tensor, got {type(intrinsics).__name__}")
     if intrinsics.ndim == 0 or intrinsics.shape[-1] != 4:
-        raise ValueError(f"{name} must have shape (..., 4) [fx, fy, cx, cy], got "
-                         f"{tuple(intrinsics.shape)}")  # fmt: skip
+        raise ValueError(
+            f"{name} must have shape (..., 4) [fx, fy, cx, cy], got {tuple(intrinsics.shape)}"
+        )
     if not intrinsics.dtype.is_floating_point:
         raise TypeError(f"{name} must be a floating-point tensor, got {intrinsics.dtype}")
     if not bool(torch.isfinite(intrinsics).all()):

@@ -71,6 +71,9 @@ def quat_conjugate(q: torch.Tensor) -> torch.Tensor:
 
 def quat_rotate(q: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
     """Rotate points ``p`` (..., 3) by unit quaternions ``q`` (..., 4)."""
+    if q.shape[:-1] != p.shape[:-1]:
+        batch = torch.broadcast_shapes(q.shape[:-1], p.shape[:-1])
+        q, p = q.expand(*batch, 4), p.expand(*batch, 3)
     qv = q[..., :3]
     w = q[..., 3:]
     uv = 2.0 * torch.linalg.cross(qv, p, dim=-1)

@@ -64,8 +64,7 @@ class Edges:
         """Raise unless every index refers to an existing frame and patch."""
         if len(self) == 0:
             return
-        for name, bound in (("source", num_frames), ("target", num_frames),
-                            ("patch", num_patches)):  # fmt: skip
+        for name, bound in (("source", num_frames), ("target", num_frames), ("patch", num_patches)):
             value = getattr(self, name)
             lo, hi = int(value.min()), int(value.max())
             if lo < 0 or hi >= bound:

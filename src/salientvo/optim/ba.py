@@ -217,8 +217,13 @@ def _accumulate(
     spare = n * n
     # Diagonal pose blocks, and the (source, target) off-diagonal block; its transpose, the
     # (target, source) block, is added after the scatter.
-    diag = scatter(spare + 1, [(torch.where(a_ok, a * n + a, spare), outer(wJs, Js)),
-                               (torch.where(b_ok, b * n + b, spare), outer(wJt, Jt))])  # fmt: skip
+    diag = scatter(
+        spare + 1,
+        [
+            (torch.where(a_ok, a * n + a, spare), outer(wJs, Js)),
+            (torch.where(b_ok, b * n + b, spare), outer(wJt, Jt)),
+        ],
+    )
     off = scatter(spare + 1, [(torch.where(a_ok & b_ok, a * n + b, spare), outer(wJs, Jt))])
 
     def dense(blocks: torch.Tensor) -> torch.Tensor:
@@ -235,8 +240,13 @@ def _accumulate(
     spare_e = n * M
     e_s = (wJs * Jd[:, None]).sum(0)  # (6, E)
     e_t = (wJt * Jd[:, None]).sum(0)
-    E = scatter(spare_e + 1, [(torch.where(a_ok, a * M + k, spare_e), e_s),
-                              (torch.where(b_ok, b * M + k, spare_e), e_t)])  # fmt: skip
+    E = scatter(
+        spare_e + 1,
+        [
+            (torch.where(a_ok, a * M + k, spare_e), e_s),
+            (torch.where(b_ok, b * M + k, spare_e), e_t),
+        ],
+    )
     E = E[:, :spare_e].reshape(D, n, M).permute(1, 0, 2).reshape(n * D, M)
 
     depth_terms = torch.stack([(wJd * Jd).sum(0), (wJd * r).sum(0)])  # (2, E)
@@ -366,6 +376,7 @@ def bundle_adjust(
             free_poses[0] = False
     _check_inputs(T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights, free_poses)
     M = inv_depth.shape[0]
+    intrinsics = intrinsics.to(T_world_cam.dtype)
 
     good = (
         torch.isfinite(targets).all(-1) & torch.isfinite(weights).all(-1) & (weights >= 0).all(-1)
@@ -383,8 +394,9 @@ def bundle_adjust(
     messages: list[str] = []
     lin = None
     for _ in range(config.iterations):
-        lin = _linearize(T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights,
-                         image_size, config)  # fmt: skip
+        lin = _linearize(
+            T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights, image_size, config
+        )
         costs.append(weighted_cost(lin.residuals, lin.weights).detach())
         eqs = _accumulate(lin, edges, free_index, n, M)
         step = _solve(eqs, n, config)
