@@ -175,3 +175,41 @@ def test_ate_and_rpe_equal_evo_on_the_shared_ground_truths(align):
                     ), (name, seed, delta, key)
         # The ground truth against itself: zero error.
         assert absolute_trajectory_error(gt, gt, align, max_diff=max_diff).translation.max < 1e-9
+
+
+def test_ate_equals_the_evo_ape_command_on_tum_files(tmp_path):
+    """The same figure as the evo_ape tool itself, reading the files we write."""
+    import shutil
+    import subprocess
+
+    evo_ape = shutil.which("evo_ape")
+    if evo_ape is None:
+        pytest.skip("evo_ape is not installed")
+    gt = load_shared_ground_truths()["tum"]
+    est = perturbed_copy(gt, seed=3)
+    gt.save_tum(tmp_path / "gt.txt")
+    est.save_tum(tmp_path / "est.txt")
+    for flags, align in ((["-as"], "sim3"), (["-a"], "se3")):
+        proc = subprocess.run(
+            [
+                evo_ape,
+                "tum",
+                str(tmp_path / "gt.txt"),
+                str(tmp_path / "est.txt"),
+                *flags,
+                "--t_max_diff",
+                "0.004",
+                "--no_warnings",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+            env={"MPLBACKEND": "Agg", "HOME": str(tmp_path)},
+        )
+        rmse = next(
+            float(line.split()[1])
+            for line in proc.stdout.splitlines()
+            if line.strip().startswith("rmse")
+        )
+        ours = absolute_trajectory_error(gt, est, align, max_diff=0.004).translation.rmse
+        assert ours == pytest.approx(rmse, abs=1e-6)
