@@ -309,6 +309,7 @@ def _check_inputs(
     M = inv_depth.shape[0] if inv_depth.ndim == 1 else -1
     if inv_depth.ndim != 1:
         raise ValueError(f"inv_depth must have shape (M,), got {tuple(inv_depth.shape)}")
+    M = inv_depth.shape[0]
     if centres.shape != (M, 2):
         raise ValueError(
             f"centres must have shape ({M}, 2) to match inv_depth, got {tuple(centres.shape)}"
@@ -333,9 +334,9 @@ def _check_inputs(
         raise ValueError("inv_depth or centres contain non-finite values")
 
 
-def weighted_cost(lin_residuals: torch.Tensor, lin_weights: torch.Tensor) -> torch.Tensor:
+def _weighted_cost(residuals: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     """½ Σ w r², the objective the solver minimises."""
-    return 0.5 * (lin_weights * lin_residuals * lin_residuals).sum()
+    return 0.5 * (weights * residuals * residuals).sum()
 
 
 def bundle_adjust(
@@ -369,11 +370,13 @@ def bundle_adjust(
     cannot be factorised gets more damping, then the step is skipped (``status``).
     """
     config = config or BAConfig()
-    N = T_world_cam.shape[0] if len(T_world_cam.shape) == 1 else -1
+    if len(T_world_cam.shape) != 1:
+        raise ValueError(
+            f"T_world_cam must hold a 1-D batch of N poses, got {tuple(T_world_cam.shape)}"
+        )
+    N = T_world_cam.shape[0]
     if free_poses is None:
-        free_poses = torch.ones(max(N, 0), dtype=torch.bool, device=inv_depth.device)
-        if N > 0:
-            free_poses[0] = False
+        free_poses = torch.arange(N, device=inv_depth.device) > 0
     _check_inputs(T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights, free_poses)
     M = inv_depth.shape[0]
     intrinsics = intrinsics.to(T_world_cam.dtype)
@@ -397,7 +400,7 @@ def bundle_adjust(
         lin = _linearize(
             T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights, image_size, config
         )
-        costs.append(weighted_cost(lin.residuals, lin.weights).detach())
+        costs.append(_weighted_cost(lin.residuals, lin.weights).detach())
         eqs = _accumulate(lin, edges, free_index, n, M)
         step = _solve(eqs, n, config)
         retries += step.damping_increases
