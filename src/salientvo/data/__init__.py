@@ -1,0 +1,1 @@
+"""Data: dataset readers and the synthetic world (rendered sequences, homography sequences)."""

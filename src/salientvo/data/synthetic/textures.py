@@ -1,0 +1,202 @@
+"""Textures for the synthetic scenes.
+
+Sources, best first: a folder of real photographs (the project's photo collection,
+``../shared/data/photos``, when present; never frames of evaluation sequences); the
+sample images bundled inside scikit-image's wheel (read from disk, nothing downloaded);
+procedural textures (multi-octave value noise, bricks, tiles, stripes), so that a fresh
+clone renders with no data at all.
+
+Every texture is stored with a mip-map pyramid (each level half the size of the last) so
+the renderer can sample far surfaces without aliasing.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from salientvo.data.images import ImageReadError, list_images, read_rgb
+
+#: textures are resized so that their longer side is at most this (pixels)
+MAX_TEXTURE_SIDE = 512
+#: the pyramid stops at this size
+MIN_MIP_SIDE = 8
+#: scikit-image's bundled photographs that make plausible surface textures
+BUNDLED_SKIMAGE_IMAGES = (
+    "brick.png", "grass.png", "gravel.png", "coffee.png", "chelsea.png", "astronaut.png",
+    "rocket.jpg", "camera.png", "coins.png", "moon.png", "text.png", "page.png",
+    "motorcycle_left.png", "hubble_deep_field.jpg", "color.png", "horse.png",
+)  # fmt: skip
+PROCEDURAL_SIZE = 256
+
+
+@dataclass(frozen=True)
+class Texture:
+    """An RGB float32 texture in [0, 1] with its mip pyramid (level 0 = full size)."""
+
+    name: str
+    levels: tuple[np.ndarray, ...]
+
+    @staticmethod
+    def from_rgb(name: str, rgb: np.ndarray) -> Texture:
+        image = rgb.astype(np.float32) / 255.0 if rgb.dtype == np.uint8 else rgb.astype(np.float32)
+        scale = MAX_TEXTURE_SIDE / max(image.shape[:2])
+        if scale < 1.0:
+            size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        levels = [np.ascontiguousarray(image)]
+        while min(levels[-1].shape[:2]) >= 2 * MIN_MIP_SIDE:
+            levels.append(cv2.pyrDown(levels[-1]))
+        return Texture(name=name, levels=tuple(levels))
+
+    @property
+    def height(self) -> int:
+        return self.levels[0].shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.levels[0].shape[1]
+
+    def level_for(self, texels_per_pixel: float) -> tuple[np.ndarray, float]:
+        """The pyramid level for a given minification and its scale relative to level 0."""
+        level = int(np.clip(np.floor(np.log2(max(texels_per_pixel, 1.0))), 0, len(self.levels) - 1))
+        return self.levels[level], 0.5**level
+
+
+# --------------------------------------------------------------------- procedural
+
+
+def _value_noise(rng: np.random.Generator, size: int, octaves: int = 5) -> np.ndarray:
+    """Tileable multi-octave value noise in [0, 1], (size, size)."""
+    out = np.zeros((size, size), np.float32)
+    amplitude, total = 1.0, 0.0
+    for octave in range(octaves):
+        cells = 2 ** (octave + 2)
+        grid = rng.random((cells, cells)).astype(np.float32)
+        tiled = np.tile(grid, (3, 3))  # wrap around so the result tiles seamlessly
+        big = cv2.resize(tiled, (3 * size, 3 * size), interpolation=cv2.INTER_CUBIC)
+        out += amplitude * big[size : 2 * size, size : 2 * size]
+        total += amplitude
+        amplitude *= 0.55
+    out /= total
+    return (out - out.min()) / max(float(out.max() - out.min()), 1e-6)
+
+
+def _colourise(rng: np.random.Generator, grey: np.ndarray) -> np.ndarray:
+    a, b = rng.random(3).astype(np.float32), rng.random(3).astype(np.float32)
+    return (a[None, None] * (1.0 - grey[..., None]) + b[None, None] * grey[..., None]).astype(
+        np.float32
+    )
+
+
+def _bricks(rng: np.random.Generator, size: int) -> np.ndarray:
+    rows = int(rng.integers(6, 14))
+    h = size // rows
+    w = 2 * h
+    img = np.zeros((size, size), np.float32)
+    noise = _value_noise(rng, size, octaves=4)
+    for r in range(rows):
+        offset = (w // 2) * (r % 2)
+        for c in range(-1, size // w + 2):
+            x0 = c * w + offset
+            img[r * h + 1 : (r + 1) * h - 1, max(0, x0 + 1) : min(size, x0 + w - 1)] = (
+                0.5 + 0.5 * rng.random()
+            )
+    return _colourise(rng, np.clip(0.75 * img + 0.25 * noise, 0, 1))
+
+
+def _tiles(rng: np.random.Generator, size: int) -> np.ndarray:
+    n = int(rng.integers(4, 12))
+    yy, xx = np.mgrid[0:size, 0:size]
+    cells = ((yy * n // size) + (xx * n // size)) % 2
+    grout = ((yy % (size // n)) < 2) | ((xx % (size // n)) < 2)
+    grey = 0.35 + 0.4 * cells + 0.2 * _value_noise(rng, size, 3) - 0.3 * grout
+    return _colourise(rng, np.clip(grey, 0, 1).astype(np.float32))
+
+
+def _stripes(rng: np.random.Generator, size: int) -> np.ndarray:
+    period = float(rng.uniform(8, 40))
+    xx = np.arange(size, dtype=np.float32)[None, :].repeat(size, 0)
+    grey = (
+        0.5
+        + 0.35 * np.sin(2 * np.pi * np.round(size / period) * xx / size)
+        + 0.15 * _value_noise(rng, size, 3)
+    )
+    return _colourise(rng, np.clip(grey, 0, 1).astype(np.float32))
+
+
+def procedural_textures(seed: int, count: int = 12, size: int = PROCEDURAL_SIZE) -> list[Texture]:
+    rng = np.random.default_rng(seed)
+    makers = (
+        lambda: _colourise(rng, _value_noise(rng, size)),
+        lambda: _bricks(rng, size),
+        lambda: _tiles(rng, size),
+        lambda: _stripes(rng, size),
+    )
+    return [Texture.from_rgb(f"procedural-{i}", makers[i % len(makers)]()) for i in range(count)]
+
+
+def bundled_textures() -> list[Texture]:
+    """scikit-image's bundled sample photographs (empty if scikit-image is not installed)."""
+    try:
+        import skimage
+    except ImportError:
+        return []
+    folder = Path(skimage.__file__).parent / "data"
+    out = []
+    for name in BUNDLED_SKIMAGE_IMAGES:
+        path = folder / name
+        if path.is_file():
+            try:
+                out.append(Texture.from_rgb(f"skimage:{name}", read_rgb(path)))
+            except ImageReadError:
+                continue
+    return out
+
+
+def photo_textures(folder: str | os.PathLike[str], limit: int, seed: int) -> list[Texture]:
+    """Up to ``limit`` photos of a folder, chosen by seed; unreadable files are skipped."""
+    paths = list_images(folder)
+    if not paths:
+        return []
+    rng = np.random.default_rng(seed)
+    chosen = rng.permutation(len(paths))[: limit * 2]
+    out: list[Texture] = []
+    for index in chosen:
+        try:
+            out.append(Texture.from_rgb(str(paths[index]), read_rgb(paths[index])))
+        except ImageReadError:
+            continue
+        if len(out) == limit:
+            break
+    return out
+
+
+@dataclass(frozen=True)
+class TextureLibrary:
+    textures: tuple[Texture, ...]
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.textures)
+
+    def pick(self, rng: np.random.Generator) -> int:
+        return int(rng.integers(len(self.textures)))
+
+    @staticmethod
+    def build(photos: str | os.PathLike[str] | None, seed: int, limit: int = 48) -> TextureLibrary:
+        """Photos from ``photos`` when it is a folder with images, else the bundled images;
+        procedural textures are always mixed in (a quarter of the library)."""
+        procedural = procedural_textures(seed, count=max(4, limit // 4))
+        if photos is not None and Path(photos).is_dir():
+            photo = photo_textures(photos, limit, seed)
+            if photo:
+                return TextureLibrary(tuple(photo + procedural), f"photos:{photos}")
+        bundled = bundled_textures()
+        if bundled:
+            return TextureLibrary(tuple(bundled + procedural), "scikit-image bundled images")
+        return TextureLibrary(tuple(procedural_textures(seed, count=limit)), "procedural")
