@@ -102,7 +102,7 @@ class Trajectory:
             [self.timestamps[:, None], self.T_world_cam.data.to(torch.float64)], dim=-1
         )
         lines = [" ".join(_format(v) for v in row) for row in data.tolist()]
-        _atomic_write(Path(path), "\n".join(lines) + ("\n" if lines else ""))
+        atomic_write_text(Path(path), "\n".join(lines) + ("\n" if lines else ""))
 
     # ---------------------------------------------------------------- KITTI
     @staticmethod
@@ -133,7 +133,7 @@ class Trajectory:
     def save_kitti(self, path: str | os.PathLike[str]) -> None:
         M = self.T_world_cam.matrix()[:, :3, :].reshape(-1, 12)
         lines = [" ".join(_format(v) for v in row) for row in M.tolist()]
-        _atomic_write(Path(path), "\n".join(lines) + ("\n" if lines else ""))
+        atomic_write_text(Path(path), "\n".join(lines) + ("\n" if lines else ""))
 
 
 def _format(value: float) -> str:
@@ -183,7 +183,8 @@ def _finite(value: float) -> bool:
     return value == value and value not in (float("inf"), float("-inf"))
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write text to ``path`` atomically (a temporary file in the same folder, then rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:

@@ -25,6 +25,9 @@ LIGHT_DIRECTION = np.array([0.3, 0.2, -0.93]) / np.linalg.norm([0.3, 0.2, -0.93]
 AMBIENT = 0.55
 #: distance of the sky box from the scene centre (metres)
 SKY_DISTANCE_M = 150.0
+#: outdoors the camera stays below these heights (metres)
+STREET_CEILING_M = 4.0
+OPEN_CEILING_M = 6.0
 
 
 class SceneFamily(StrEnum):
@@ -80,9 +83,10 @@ class Scene:
     family: SceneFamily
     quads: tuple[Quad, ...]
     obstacles: tuple[Box, ...]
-    #: the camera must stay inside this box (world coordinates)
-    free_lo: np.ndarray
-    free_hi: np.ndarray
+    #: the camera stays inside this box; its faces count as surfaces for the clearance
+    #: (a room's walls, floor and ceiling; the ground, the street's ends and a height cap)
+    bounds_lo: np.ndarray
+    bounds_hi: np.ndarray
     #: typical camera height above the ground (metres, positive)
     camera_height_m: float
     textures: TextureLibrary = field(repr=False)
@@ -97,8 +101,8 @@ class Scene:
         )
 
     def clearance(self, points: np.ndarray) -> np.ndarray:
-        """Distance (..., ) from points to the nearest obstacle or free-space boundary."""
-        to_bounds = np.minimum(points - self.free_lo, self.free_hi - points).min(axis=-1)
+        """Distance (...,) from points to the nearest obstacle or face of the bounds."""
+        to_bounds = np.minimum(points - self.bounds_lo, self.bounds_hi - points).min(axis=-1)
         if not self.obstacles:
             return to_bounds
         to_boxes = np.min(np.stack([b.distance(points) for b in self.obstacles]), axis=0)
@@ -137,6 +141,8 @@ def box_quads(lo, hi, texture: int, texels_per_metre: float, flat=None) -> list[
 class SceneOptions:
     #: fraction of surfaces drawn in a flat colour (the "large textureless surfaces" effect)
     textureless_fraction: float = 0.0
+    #: length of a street scene (metres); None draws one at random
+    street_length_m: float | None = None
 
 
 def _surface(rng: np.random.Generator, textures: TextureLibrary, options: SceneOptions):
@@ -219,10 +225,7 @@ def build_room(rng, textures, options) -> Scene:
     obstacles: list[Box] = []
     _interior(rng, textures, options, lo, hi, quads)
     _furniture(rng, textures, options, lo, hi, int(rng.integers(4, 10)), quads, obstacles)
-    margin = np.array([0.5, 0.5, 0.4])
-    return Scene(
-        SceneFamily.ROOM, tuple(quads), tuple(obstacles), lo + margin, hi - margin, 1.3, textures
-    )
+    return Scene(SceneFamily.ROOM, tuple(quads), tuple(obstacles), lo, hi, 1.3, textures)
 
 
 def build_corridor(rng, textures, options) -> Scene:
@@ -244,20 +247,14 @@ def build_corridor(rng, textures, options) -> Scene:
         obstacles,
         keep_free_y=(mid - 0.45, mid + 0.45),
     )
-    margin = np.array([0.6, 0.45, 0.4])
-    return Scene(
-        SceneFamily.CORRIDOR,
-        tuple(quads),
-        tuple(obstacles),
-        lo + margin,
-        hi - margin,
-        1.4,
-        textures,
-    )
+    return Scene(SceneFamily.CORRIDOR, tuple(quads), tuple(obstacles), lo, hi, 1.4, textures)
 
 
 def build_street(rng, textures, options) -> Scene:
-    length, road = rng.uniform(60, 120), rng.uniform(8, 14)
+    length = rng.uniform(60, 120)
+    if options.street_length_m is not None:
+        length = max(length, options.street_length_m)
+    road = rng.uniform(8, 14)
     quads: list[Quad] = []
     obstacles: list[Box] = []
     centre = np.array([length / 2, 0.0, 0.0])
@@ -285,10 +282,10 @@ def build_street(rng, textures, options) -> Scene:
         quads.extend(box_quads(b_lo, b_hi, tex, _density(rng, 60, 150), flat))
         obstacles.append(Box(b_lo, b_hi))
     _sky_box(rng, textures, centre, quads)
-    free_lo = np.array([0.0, -road / 2 + 2.5, -3.0])
-    free_hi = np.array([length, road / 2 - 2.5, -1.0])
+    bounds_lo = np.array([0.0, -road / 2, -STREET_CEILING_M])
+    bounds_hi = np.array([length, road / 2, 0.0])
     return Scene(
-        SceneFamily.STREET, tuple(quads), tuple(obstacles), free_lo, free_hi, 1.65, textures
+        SceneFamily.STREET, tuple(quads), tuple(obstacles), bounds_lo, bounds_hi, 1.65, textures
     )
 
 
@@ -306,9 +303,11 @@ def build_open(rng, textures, options) -> Scene:
         quads.extend(box_quads(b_lo, b_hi, tex, _density(rng, 40, 200), flat))
         obstacles.append(Box(b_lo, b_hi))
     _sky_box(rng, textures, np.zeros(3), quads)
-    free_lo = np.array([-extent + 3, -extent + 3, -4.0])
-    free_hi = np.array([extent - 3, extent - 3, -0.8])
-    return Scene(SceneFamily.OPEN, tuple(quads), tuple(obstacles), free_lo, free_hi, 1.6, textures)
+    bounds_lo = np.array([-extent, -extent, -OPEN_CEILING_M])
+    bounds_hi = np.array([extent, extent, 0.0])
+    return Scene(
+        SceneFamily.OPEN, tuple(quads), tuple(obstacles), bounds_lo, bounds_hi, 1.6, textures
+    )
 
 
 BUILDERS = {
