@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from salientvo import __version__
-from salientvo.cli import selfcheck
+from salientvo.cli import selfcheck, synth
 from salientvo.cli.runtime import tune_allocator
 
 
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"salientvo {__version__}")
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
     selfcheck.add_parser(subparsers)
+    synth.add_parser(subparsers)
     return parser
 
 
