@@ -33,6 +33,11 @@ SUBSTEPS = 8
 CAM_TO_BODY = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 MAX_ATTEMPTS = 20
 STEER_CANDIDATES = 24
+#: steering towards open space: time constant (s) and the fastest turn (rad/s)
+STEER_TIME_S = 0.6
+MAX_TURN_RATE = 1.2
+#: on a street the camera starts at most this far from the centre line (metres)
+LANE_OFFSET_M = 2.0
 
 
 class MotionKind(StrEnum):
@@ -137,7 +142,9 @@ def _start(scene: Scene, rng: np.random.Generator, clearance: float, height: flo
         p = rng.uniform(lo, hi)
         p[2] = -height
         if scene.family == "street":
+            # Near the start of the street, in one of the two lanes.
             p[0] = lo[0] + rng.uniform(0.0, 0.15) * (hi[0] - lo[0])
+            p[1] = rng.choice([-1.0, 1.0]) * rng.uniform(0.5, LANE_OFFSET_M)
         if float(scene.clearance(p[None])[0]) > 2 * clearance:
             return p
     raise RuntimeError(f"no free starting position found in the {scene.family} scene")
@@ -162,14 +169,18 @@ def _simulate(scene: Scene, cfg: MotionConfig, frames: int, rng: np.random.Gener
         turn += -turn * dt / 2.0 + turn_rate * np.sqrt(dt) * rng.standard_normal()
         if kind is MotionKind.DRIVING:
             turn -= 0.5 * heading * dt  # keep to the street's direction
-        heading += turn * dt
         direction = np.array([np.cos(heading), np.sin(heading), 0.0])
         ahead = p + direction * speed * cfg.look_ahead_s
+        pace = 1.0
         if float(scene.clearance(ahead[None])[0]) < 2 * cfg.clearance_m:
-            heading = _steer(scene, p, heading, speed * cfg.look_ahead_s, kind)
-            turn = 0.0
-            direction = np.array([np.cos(heading), np.sin(heading), 0.0])
-        p = p + direction * speed * dt
+            # Turn (at a bounded rate) towards open space, slowing down for sharp turns.
+            desired = _steer(scene, p, heading, speed * cfg.look_ahead_s, kind)
+            error = float(np.angle(np.exp(1j * (desired - heading))))
+            turn = float(np.clip(error / STEER_TIME_S, -MAX_TURN_RATE, MAX_TURN_RATE))
+            pace = 1.0 - 0.8 * min(1.0, abs(error) / np.pi)
+        heading += turn * dt
+        direction = np.array([np.cos(heading), np.sin(heading), 0.0])
+        p = p + direction * speed * pace * dt
         if kind is not MotionKind.DRIVING:
             target_z = -height + 0.15 * height_noise[k]
             p[2] += (target_z - p[2]) * min(1.0, 2.0 * dt)
