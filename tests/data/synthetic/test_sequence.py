@@ -203,3 +203,9 @@ def test_dataset_configs_cover_every_family_and_differ():
     assert {c.scene for _, c in configs} == set(SceneFamily)
     assert len({c.seed for _, c in configs}) == 8
     assert all(name.split("_")[1] == c.scene for name, c in configs)
+
+
+def test_gradual_illumination_follows_a_smooth_cycle():
+    gains = frame_lighting(EffectsConfig(illumination=0.5), 100, np.random.default_rng(1)).gain
+    assert gains.min() == pytest.approx(0.5, abs=0.02) and gains.max() == pytest.approx(1.5, abs=0.02)
+    assert np.abs(np.diff(gains)).max() < 0.05  # gradual, no jumps

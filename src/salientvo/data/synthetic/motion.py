@@ -38,6 +38,8 @@ STEER_TIME_S = 0.6
 MAX_TURN_RATE = 1.2
 #: on a street the camera starts at most this far from the centre line (metres)
 LANE_OFFSET_M = 2.0
+#: lane keeping: heading correction (rad) per metre off the lane
+LANE_GAIN = 0.15
 
 
 class MotionKind(StrEnum):
@@ -157,6 +159,7 @@ def _simulate(scene: Scene, cfg: MotionConfig, frames: int, rng: np.random.Gener
     speed = cfg.speed
     height = scene.camera_height_m
     p = _start(scene, rng, cfg.clearance_m, height)
+    lane_y = float(p[1])
     heading = 0.0 if kind is MotionKind.DRIVING else float(rng.uniform(-np.pi, np.pi))
     turn = 0.0
     turn_rate = cfg.turn_rate * (0.15 if kind is MotionKind.DRIVING else 1.0)
@@ -168,7 +171,12 @@ def _simulate(scene: Scene, cfg: MotionConfig, frames: int, rng: np.random.Gener
         # Ornstein-Uhlenbeck turn rate: wanders, returns to straight.
         turn += -turn * dt / 2.0 + turn_rate * np.sqrt(dt) * rng.standard_normal()
         if kind is MotionKind.DRIVING:
-            turn -= 0.5 * heading * dt  # keep to the street's direction
+            # Lane keeping: head back towards the lane's line along the street.
+            desired = -np.arctan(LANE_GAIN * (p[1] - lane_y))
+            turn = (
+                float(np.clip((desired - heading) / STEER_TIME_S, -MAX_TURN_RATE, MAX_TURN_RATE))
+                + 0.2 * turn
+            )
         direction = np.array([np.cos(heading), np.sin(heading), 0.0])
         ahead = p + direction * speed * cfg.look_ahead_s
         pace = 1.0

@@ -197,7 +197,7 @@ def _sky_box(rng, textures, centre: np.ndarray, quads: list[Quad]) -> None:
     lo[2] = -r
     hi = c + r
     hi[2] = 0.0
-    tex = textures.pick(rng)
+    tex = textures.sky
     size = hi - lo
     ex, ey, ez = np.array([size[0], 0, 0]), np.array([0, size[1], 0]), np.array([0, 0, size[2]])
     for origin, u, v in (

@@ -129,6 +129,17 @@ def _stripes(rng: np.random.Generator, size: int) -> np.ndarray:
     return _colourise(rng, np.clip(grey, 0, 1).astype(np.float32))
 
 
+def sky_texture(seed: int, size: int = PROCEDURAL_SIZE) -> Texture:
+    """Clouds over a blue sky: value noise blended between blue and white."""
+    rng = np.random.default_rng([seed, 99])
+    clouds = np.clip((_value_noise(rng, size, octaves=6) - 0.45) * 2.5, 0, 1)[..., None]
+    blue = np.array([0.35, 0.55, 0.85], np.float32)
+    white = np.array([0.95, 0.95, 0.97], np.float32)
+    return Texture.from_rgb(
+        "procedural-sky", (blue * (1 - clouds) + white * clouds).astype(np.float32)
+    )
+
+
 def procedural_textures(seed: int, count: int = 12, size: int = PROCEDURAL_SIZE) -> list[Texture]:
     rng = np.random.default_rng(seed)
     makers = (
@@ -181,22 +192,31 @@ class TextureLibrary:
     textures: tuple[Texture, ...]
     source: str
 
+    @property
+    def sky(self) -> int:
+        """Index of the sky texture (the last one)."""
+        return len(self.textures) - 1
+
     def __len__(self) -> int:
         return len(self.textures)
 
     def pick(self, rng: np.random.Generator) -> int:
-        return int(rng.integers(len(self.textures)))
+        """A random surface texture (never the sky)."""
+        return int(rng.integers(len(self.textures) - 1))
 
     @staticmethod
     def build(photos: str | os.PathLike[str] | None, seed: int, limit: int = 48) -> TextureLibrary:
         """Photos from ``photos`` when it is a folder with images, else the bundled images;
         procedural textures are always mixed in (a quarter of the library)."""
         procedural = procedural_textures(seed, count=max(4, limit // 4))
+        sky = sky_texture(seed)
         if photos is not None and Path(photos).is_dir():
             photo = photo_textures(photos, limit, seed)
             if photo:
-                return TextureLibrary(tuple(photo + procedural), f"photos:{photos}")
+                return TextureLibrary(tuple([*photo, *procedural, sky]), f"photos:{photos}")
         bundled = bundled_textures()
         if bundled:
-            return TextureLibrary(tuple(bundled + procedural), "scikit-image bundled images")
-        return TextureLibrary(tuple(procedural_textures(seed, count=limit)), "procedural")
+            return TextureLibrary(
+                tuple([*bundled, *procedural, sky]), "scikit-image bundled images"
+            )
+        return TextureLibrary(tuple([*procedural_textures(seed, count=limit), sky]), "procedural")
