@@ -1,0 +1,1 @@
+"""Neural network parts: encoders, salient patch selection, correlation, update operator."""
