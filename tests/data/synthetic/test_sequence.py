@@ -207,5 +207,7 @@ def test_dataset_configs_cover_every_family_and_differ():
 
 def test_gradual_illumination_follows_a_smooth_cycle():
     gains = frame_lighting(EffectsConfig(illumination=0.5), 100, np.random.default_rng(1)).gain
-    assert gains.min() == pytest.approx(0.5, abs=0.02) and gains.max() == pytest.approx(1.5, abs=0.02)
+    assert gains.min() == pytest.approx(0.5, abs=0.02) and gains.max() == pytest.approx(
+        1.5, abs=0.02
+    )
     assert np.abs(np.diff(gains)).max() < 0.05  # gradual, no jumps

@@ -1,0 +1,60 @@
+import torch
+import torch.nn.functional as F
+
+from salientvo.nn import correlation as C
+
+
+def reference(fmaps, levels, pf, patch, target, coords, radius):
+    """Brute force with grid_sample (zeros outside), one lookup at a time."""
+    out = []
+    P = pf.shape[-1]
+    for e in range(len(patch)):
+        per_level = []
+        for fmap, s in zip(fmaps, levels, strict=True):
+            H, W = fmap.shape[-2:]
+            vals = []
+            for py in range(P):
+                for px in range(P):
+                    f = pf[patch[e], :, py, px]
+                    x, y = (coords[e, py, px] - (s - 1) / 2) / s
+                    for v in range(-radius, radius + 1):
+                        for u in range(-radius, radius + 1):
+                            gx = 2 * (x + u + 0.5) / W - 1
+                            gy = 2 * (y + v + 0.5) / H - 1
+                            grid = torch.tensor([[[[gx, gy]]]], dtype=fmap.dtype)
+                            g = F.grid_sample(
+                                fmap[target[e] : target[e] + 1], grid, align_corners=False
+                            )
+                            vals.append((g[0, :, 0, 0] * f).sum())
+            per_level.append(torch.stack(vals))
+        out.append(torch.cat(per_level))
+    return torch.stack(out)
+
+
+def test_correlation_equals_brute_force_including_out_of_image_lookups():
+    torch.manual_seed(0)
+    N, Cc, H, W = 3, 8, 16, 20
+    fmap = torch.randn(N, Cc, H, W, dtype=torch.float64)
+    levels = (1, 4)
+    pyramid = C.feature_pyramid(fmap, levels)
+    nchw = [fmap, F.avg_pool2d(fmap, 4, stride=4)]
+    centres = torch.tensor([[3.0, 4.0], [10.0, 8.0], [18.0, 14.0]])
+    pf = C.patch_features(fmap, torch.tensor([0, 1, 2]), centres, 1)
+    patch = torch.tensor([0, 1, 2, 0, 2])
+    target = torch.tensor([1, 2, 0, 2, 1])
+    off = torch.stack(
+        torch.meshgrid(torch.arange(-1.0, 2), torch.arange(-1.0, 2), indexing="xy"), -1
+    )
+    shift = torch.tensor([[0.3, -0.7], [2.25, 1.5], [-1.6, 0.1], [-3.2, -3.9], [1.0, 2.0]])
+    coords = (centres[patch][:, None, None] + off[None] + shift[:, None, None]).to(torch.float64)
+    coords[4] = coords[4] * 1.8 - 5  # a stretched patch: the pixel-by-pixel path
+    got = C.correlate(pyramid, levels, pf, patch, target, coords, radius=3)
+    want = reference(nchw, levels, pf, patch, target, coords, 3)
+    assert got.shape == (5, 2 * 9 * 49)
+    torch.testing.assert_close(got, want, atol=1e-10, rtol=1e-10)
+
+
+def test_patch_features_are_read_at_the_centres():
+    fmap = torch.arange(2 * 3 * 6 * 7, dtype=torch.float32).reshape(2, 3, 6, 7)
+    pf = C.patch_features(fmap, torch.tensor([1]), torch.tensor([[2.0, 3.0]]), 1)
+    assert torch.equal(pf[0], fmap[1, :, 2:5, 1:4])
