@@ -1,0 +1,1 @@
+"""The online odometry: patch graph, keyframes, motion model, bundle adjustment."""

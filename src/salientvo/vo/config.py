@@ -1,0 +1,75 @@
+"""Settings of the online odometry (the patch graph), and the presets.
+
+Presets set the graph, not the network (the architecture comes from the weights file).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+
+from salientvo.optim.ba import BAConfig
+
+
+class PatchSelectionMode(StrEnum):
+    SALIENT = "salient"
+    RANDOM = "random"
+
+
+@dataclass(frozen=True)
+class VOConfig:
+    patches_per_frame: int = 96
+    #: a patch is linked to the frames within this many frames of its own
+    patch_lifetime: int = 13
+    #: the newest poses optimised by the bundle adjustment
+    optimization_window: int = 10
+    #: edges of patches from frames older than this (in keyframes) are removed
+    removal_window: int = 18
+    #: keyframe removal looks at the frame this far behind the newest
+    keyframe_index: int = 4
+    #: a keyframe is removed when its neighbours' mean flow is below this
+    #: (pixels at the 1/4 feature resolution, DPVO's mix of full and translation-only flow)
+    keyframe_threshold: float = 15.0
+    #: damping of the constant-velocity motion model
+    motion_damping: float = 0.5
+    #: frames collected before the first optimisation, and its update count
+    init_frames: int = 8
+    init_iterations: int = 12
+    updates_per_frame: int = 1
+    #: before initialisation, a new frame whose median predicted flow is below this
+    #: (pixels at 1/4 resolution) counts as static: it gets the previous pose
+    static_flow: float = 2.0
+    selection: PatchSelectionMode = PatchSelectionMode.SALIENT
+    nms_radius: int = 4
+    #: seed of every random choice (random patches, initial inverse depths)
+    seed: int = 0
+    ba: BAConfig = field(default_factory=BAConfig)
+
+    def __post_init__(self) -> None:
+        if self.patches_per_frame < 1:
+            raise ValueError("patches_per_frame must be positive")
+        if not 1 <= self.optimization_window <= self.removal_window:
+            raise ValueError("need 1 <= optimization_window <= removal_window")
+        if self.patch_lifetime < 1 or self.patch_lifetime > self.removal_window:
+            raise ValueError("need 1 <= patch_lifetime <= removal_window")
+        if self.init_frames < 2:
+            raise ValueError("init_frames must be at least 2")
+        if self.keyframe_index < 1 or self.keyframe_index + 1 >= self.init_frames:
+            raise ValueError(
+                "keyframe_index must be >= 1 and leave a frame after it within init_frames"
+            )
+
+
+#: the paper's evaluation settings (96 patches, NMS radius 4, removal window 18) on
+#: DPVO's graph (optimisation window 10, patch lifetime 13, keyframe threshold 15)
+PAPER_PRESET = VOConfig()
+#: a lighter graph for CPUs: fewer patches, shorter windows
+CPU_PRESET = replace(
+    PAPER_PRESET,
+    patches_per_frame=48,
+    patch_lifetime=8,
+    optimization_window=7,
+    removal_window=12,
+    nms_radius=1,
+)
+PRESETS = {"paper": PAPER_PRESET, "cpu": CPU_PRESET}

@@ -1,0 +1,418 @@
+"""The online odometry: a sliding patch graph, optimised after every update.
+
+Per frame (after DPVO's proven structure):
+
+1. The predictor picks the frame's patches; its pose is predicted by a damped
+   constant-velocity model and its patches' inverse depths start at the median of the
+   last frames' (random at the very start).
+2. Before initialisation, a frame whose predicted flow is tiny is static: it gets the
+   previous frame's pose and does not enter the graph (a static start waits for motion).
+3. Edges: every patch of the last ``patch_lifetime`` frames to the new frame, and every
+   patch of the new frame to those frames (itself included).
+4. Once ``init_frames`` frames are in, ``init_iterations`` updates initialise the graph;
+   afterwards each frame gets ``updates_per_frame`` updates (reprojection → predictor →
+   weighted BA over the ``optimization_window`` newest poses).
+5. Keyframe removal: the frame ``keyframe_index`` behind the newest is removed when the
+   flow between its neighbours is small; its pose is kept relative to its predecessor.
+6. Edges of patches older than ``removal_window`` are dropped; frames with no edges left
+   leave the graph with their final pose.
+
+Poses are camera-to-world and up to scale; the first frame is at the identity. Every
+processed frame gets a pose in the final trajectory.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import torch
+
+from salientvo.geometry.lie import SE3
+from salientvo.geometry.reprojection import Edges, reproject_patches
+from salientvo.geometry.trajectory import Trajectory
+from salientvo.optim.ba import bundle_adjust
+from salientvo.vo.config import VOConfig
+from salientvo.vo.predictor import FlowPredictor, FlowRequest, feature_intrinsics
+
+#: DPVO's mix of full and translation-only flow in the keyframe test
+KEYFRAME_FLOW_BETA = 0.5
+#: inverse depths of the first patches are drawn uniformly from (0, this]
+INITIAL_INV_DEPTH_MAX = 1.0
+#: frames whose inverse depths seed a new frame's patches
+DEPTH_SEED_FRAMES = 3
+#: the static test uses the edges predicted with at least this confidence
+STATIC_MIN_WEIGHT = 0.5
+
+
+class TrackingStatus(StrEnum):
+    INITIALISING = "initialising"
+    STATIC = "static"
+    TRACKING = "tracking"
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    frame: int
+    timestamp: float
+    T_world_cam: SE3  # current estimate of this frame's pose
+    status: TrackingStatus
+
+
+@dataclass
+class _Anchor:
+    """A frame outside the graph: its pose relative to another frame, or interpolated
+    between two frames (``towards``, at ``fraction`` of the way), or final."""
+
+    reference: int | None  # frame id, or None when ``pose`` is final (world)
+    pose: SE3
+    towards: int | None = None
+    fraction: float = 0.0
+
+    @property
+    def final(self) -> bool:
+        return self.reference is None
+
+    def dependencies(self) -> tuple[int, ...]:
+        return tuple(f for f in (self.reference, self.towards) if f is not None)
+
+
+@dataclass
+class _Graph:
+    frame_ids: list[int] = field(default_factory=list)
+    timestamps: list[float] = field(default_factory=list)
+    poses: list[torch.Tensor] = field(default_factory=list)  # (7,) T_world_cam each
+    intrinsics: list[torch.Tensor] = field(default_factory=list)  # (4,) feature-grid
+    centres: list[torch.Tensor] = field(default_factory=list)  # (M, 2) per frame
+    inv_depth: list[torch.Tensor] = field(default_factory=list)  # (M,) per frame
+    source: torch.Tensor | None = None  # (E,) positions
+    target: torch.Tensor | None = None
+    local: torch.Tensor | None = None  # (E,) patch index within its frame
+    hidden: torch.Tensor | None = None  # (E, D)
+
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+
+class VisualOdometry:
+    """Frame-by-frame monocular odometry; see the module docstring."""
+
+    def __init__(
+        self,
+        predictor: FlowPredictor,
+        config: VOConfig | None = None,
+        on_final_pose: Callable[[int, float, SE3], None] | None = None,
+    ) -> None:
+        self.predictor = predictor
+        self.config = config or VOConfig()
+        self.on_final_pose = on_final_pose
+        self.generator = torch.Generator().manual_seed(self.config.seed)
+        self.graph = _Graph()
+        self.anchors: dict[int, _Anchor] = {}
+        self.timestamps: dict[int, float] = {}
+        self.initialised = False
+        self.count = 0
+        self.image_size: tuple[int, int] | None = None
+        self.dtype = torch.float32
+        self.pending_static: list[tuple[int, float]] = []
+
+    # ------------------------------------------------------------------ public API
+    def track(self, image: torch.Tensor, timestamp: float, intrinsics: torch.Tensor) -> FrameResult:
+        """Process one image (3, H, W) uint8 with its intrinsics ``[fx, fy, cx, cy]``."""
+        frame = self.count
+        self.count += 1
+        self.timestamps[frame] = float(timestamp)
+        if self.image_size is None:
+            self.image_size = (int(image.shape[-2]), int(image.shape[-1]))
+        centres = self.predictor.add_frame(frame, image, self.generator)
+        K = feature_intrinsics(torch.as_tensor(intrinsics, dtype=self.dtype))
+        pose = self._predicted_pose(timestamp)
+        inv_depth = self._initial_inv_depth(centres.shape[0])
+        probe = (
+            self._probe_flow(frame, centres, inv_depth, pose, K)
+            if len(self.graph) and not self.initialised
+            else None
+        )
+        if probe is not None and probe < self.config.static_flow:
+            # Not enough motion yet: the frame stays out of the graph. Its pose is placed
+            # on the way to the next kept frame in proportion to its measured flow, so a
+            # static frame gets exactly the previous pose and a slow one its share.
+            previous = self.graph.frame_ids[-1]
+            self.anchors[frame] = _Anchor(reference=previous, pose=SE3.identity(dtype=self.dtype))
+            self.pending_static.append((frame, probe))
+            self.predictor.drop_frame(frame)
+            return FrameResult(frame, timestamp, self._pose_of(frame), TrackingStatus.STATIC)
+        self._append_frame(frame, timestamp, pose, K, centres, inv_depth)
+        self._anchor_static_frames(frame, probe)
+        self._add_edges()
+        if not self.initialised and len(self.graph) >= self.config.init_frames:
+            for _ in range(self.config.init_iterations):
+                self._update()
+            self.initialised = True
+        elif self.initialised:
+            for _ in range(self.config.updates_per_frame):
+                self._update()
+            self._remove_keyframe()
+            self._retire_frames()
+        status = TrackingStatus.TRACKING if self.initialised else TrackingStatus.INITIALISING
+        return FrameResult(frame, timestamp, self._pose_of(frame), status)
+
+    def finish(self) -> Trajectory:
+        """The poses of every processed frame (final), in frame order."""
+        if self.count == 0:
+            raise ValueError("no frames were tracked")
+        if not self.initialised and len(self.graph) >= 2:
+            for _ in range(self.config.init_iterations):
+                self._update()
+        poses = [self._pose_of(f).data for f in range(self.count)]
+        ts = [self.timestamps[f] for f in range(self.count)]
+        return Trajectory.from_poses(ts, SE3(torch.stack(poses)))
+
+    # --------------------------------------------------------------- frame handling
+    def _predicted_pose(self, timestamp: float) -> torch.Tensor:
+        g = self.graph
+        if len(g) == 0:
+            return SE3.identity(dtype=self.dtype).data
+        if len(g) == 1:
+            return g.poses[-1].clone()
+        # Damped constant velocity (in the camera frame), scaled for uneven frame rates.
+        T1, T2 = SE3(g.poses[-1]), SE3(g.poses[-2])
+        dt_prev = g.timestamps[-1] - g.timestamps[-2]
+        factor = (timestamp - g.timestamps[-1]) / dt_prev if dt_prev > 0 else 1.0
+        xi = self.config.motion_damping * factor * T2.inv().compose(T1).log()
+        return T1.retract(xi).data
+
+    def _initial_inv_depth(self, count: int) -> torch.Tensor:
+        g = self.graph
+        if len(g) == 0 or not self.initialised:
+            return (
+                torch.rand(count, generator=self.generator, dtype=self.dtype)
+                * INITIAL_INV_DEPTH_MAX
+            )
+        recent = torch.cat(g.inv_depth[-DEPTH_SEED_FRAMES:])
+        return torch.full((count,), float(recent.median()), dtype=self.dtype)
+
+    def _append_frame(self, frame, timestamp, pose, K, centres, inv_depth) -> None:
+        g = self.graph
+        g.frame_ids.append(frame)
+        g.timestamps.append(float(timestamp))
+        g.poses.append(pose.to(self.dtype))
+        g.intrinsics.append(K)
+        g.centres.append(centres.to(self.dtype).cpu())
+        g.inv_depth.append(inv_depth)
+
+    def _anchor_static_frames(self, kept: int, kept_flow: float | None) -> None:
+        """Frames skipped as static since the last kept frame: interpolate towards ``kept``
+        by their share of its flow (both measured from the same previous frame)."""
+        for frame, flow in self.pending_static:
+            anchor = self.anchors[frame]
+            fraction = min(flow / kept_flow, 1.0) if kept_flow else 0.0
+            self.anchors[frame] = _Anchor(
+                anchor.reference, anchor.pose, towards=kept, fraction=fraction
+            )
+        self.pending_static.clear()
+
+    def _add_edges(self) -> None:
+        """Forward edges (recent patches → the new frame) and backward edges (the new
+        frame's patches → the recent frames, itself included)."""
+        g = self.graph
+        n = len(g) - 1  # position of the new frame
+        M = g.centres[-1].shape[0]
+        first = max(n - self.config.patch_lifetime + 1, 0)
+        old = torch.arange(first, n)
+        fwd_src = old.repeat_interleave(M)
+        fwd_local = torch.arange(M).repeat(len(old))
+        fwd_tgt = torch.full_like(fwd_src, n)
+        frames = torch.arange(first, n + 1)
+        bwd_src = torch.full((M * len(frames),), n, dtype=torch.long)
+        bwd_local = torch.arange(M).repeat_interleave(len(frames))
+        bwd_tgt = frames.repeat(M)
+        self._append_edges(
+            torch.cat([fwd_src, bwd_src]),
+            torch.cat([fwd_tgt, bwd_tgt]),
+            torch.cat([fwd_local, bwd_local]),
+        )
+
+    def _append_edges(
+        self, source: torch.Tensor, target: torch.Tensor, local: torch.Tensor
+    ) -> None:
+        g = self.graph
+        hidden = torch.zeros(source.shape[0], self.predictor.hidden_dim, dtype=self.dtype)
+        if g.source is None:
+            g.source, g.target, g.local, g.hidden = source, target, local, hidden
+        else:
+            g.source = torch.cat([g.source, source])
+            g.target = torch.cat([g.target, target])
+            g.local = torch.cat([g.local, local])
+            g.hidden = torch.cat([g.hidden, hidden])
+
+    def _keep_edges(self, keep: torch.Tensor) -> None:
+        g = self.graph
+        g.source, g.target, g.local, g.hidden = (
+            g.source[keep],
+            g.target[keep],
+            g.local[keep],
+            g.hidden[keep],
+        )
+
+    # ------------------------------------------------------------------ the update
+    def _state(self):
+        g = self.graph
+        M = g.centres[0].shape[0]
+        T = SE3(torch.stack(g.poses))
+        centres = torch.cat(g.centres)
+        inv_depth = torch.cat(g.inv_depth)
+        K = torch.stack(g.intrinsics)
+        edges = Edges(g.source, g.target, g.source * M + g.local)
+        return T, centres, inv_depth, K, edges, M
+
+    def _update(self) -> None:
+        g = self.graph
+        if g.source is None or g.source.numel() == 0:
+            return
+        T, centres, inv_depth, K, edges, M = self._state()
+        coords = reproject_patches(
+            T, K, centres, inv_depth, edges, radius=self.predictor.patch_radius
+        ).coords
+        P = 2 * self.predictor.patch_radius + 1
+        coords = coords.reshape(-1, P, P, 2)
+        request = FlowRequest(
+            tuple(g.frame_ids), M, edges.source, edges.target, edges.patch, coords, g.hidden
+        )
+        prediction = self.predictor.predict(request)
+        g.hidden = prediction.hidden
+        centre = coords[:, P // 2, P // 2]
+        targets = (centre + prediction.delta).to(self.dtype)
+        n = len(g)
+        first_free = max(n - self.config.optimization_window, 1) if self.initialised else 1
+        free = torch.arange(n) >= first_free
+        height, width = self.image_size
+        result = bundle_adjust(
+            T,
+            inv_depth,
+            centres,
+            K,
+            edges,
+            targets,
+            prediction.weight.to(self.dtype),
+            free_poses=free,
+            image_size=(height // 4, width // 4),
+            config=self.config.ba,
+        )
+        for i in range(n):
+            g.poses[i] = result.T_world_cam.data[i]
+            g.inv_depth[i] = result.inv_depth[i * M : (i + 1) * M]
+
+    def _probe_flow(self, frame, centres, inv_depth, pose, K) -> float | None:
+        """Median predicted flow of the previous frame's patches into the new frame (None
+        when no prediction is confident)."""
+        g = self.graph
+        M = g.centres[-1].shape[0]
+        frame_ids = (*g.frame_ids[-1:], frame)
+        T = SE3(torch.stack([g.poses[-1], pose]))
+        cen = torch.cat([g.centres[-1], centres.to(self.dtype).cpu()])
+        dep = torch.cat([g.inv_depth[-1], inv_depth])
+        Ks = torch.stack([g.intrinsics[-1], K])
+        edges = Edges(
+            torch.zeros(M, dtype=torch.long), torch.ones(M, dtype=torch.long), torch.arange(M)
+        )
+        coords = reproject_patches(
+            T, Ks, cen, dep, edges, radius=self.predictor.patch_radius
+        ).coords
+        P = 2 * self.predictor.patch_radius + 1
+        request = FlowRequest(
+            frame_ids,
+            M,
+            edges.source,
+            edges.target,
+            edges.patch,
+            coords.reshape(-1, P, P, 2),
+            torch.zeros(M, self.predictor.hidden_dim, dtype=self.dtype),
+        )
+        prediction = self.predictor.predict(request)
+        usable = prediction.weight.mean(dim=-1) > STATIC_MIN_WEIGHT
+        if not bool(usable.any()):
+            return None
+        return float(prediction.delta[usable].norm(dim=-1).median())
+
+    # ------------------------------------------------------------- graph pruning
+    def _flow_magnitude(self, i: int, j: int) -> float:
+        """Mean flow of frame i's patches into frame j (feature pixels), DPVO's mix of the
+        full flow and the flow with the rotation removed."""
+        g = self.graph
+        T, centres, inv_depth, K, _, M = self._state()
+        src = torch.full((M,), i, dtype=torch.long)
+        patch = i * M + torch.arange(M)
+        full = reproject_patches(
+            T, K, centres, inv_depth, Edges(src, torch.full_like(src, j), patch), radius=0
+        )
+        Tt = T.data.clone()
+        Tt[j, 3:] = Tt[i, 3:]  # same orientation as frame i: translation-only flow
+        tonly = reproject_patches(
+            SE3(Tt), K, centres, inv_depth, Edges(src, torch.full_like(src, j), patch), radius=0
+        )
+        base = g.centres[i]
+        flow = KEYFRAME_FLOW_BETA * (full.coords[:, 0] - base).norm(dim=-1)
+        flow = flow + (1 - KEYFRAME_FLOW_BETA) * (tonly.coords[:, 0] - base).norm(dim=-1)
+        return float(flow.mean())
+
+    def _remove_keyframe(self) -> None:
+        g = self.graph
+        k = len(g) - self.config.keyframe_index - 1
+        if k < 1 or k + 1 >= len(g):
+            return
+        motion = 0.5 * (self._flow_magnitude(k - 1, k + 1) + self._flow_magnitude(k + 1, k - 1))
+        if motion >= self.config.keyframe_threshold:
+            return
+        relative = SE3(g.poses[k - 1]).inv().compose(SE3(g.poses[k]))
+        self.anchors[g.frame_ids[k]] = _Anchor(reference=g.frame_ids[k - 1], pose=relative)
+        self._delete_position(k)
+
+    def _delete_position(self, k: int) -> None:
+        g = self.graph
+        keep = (g.source != k) & (g.target != k)
+        self._keep_edges(keep)
+        g.source = g.source - (g.source > k).long()
+        g.target = g.target - (g.target > k).long()
+        self.predictor.drop_frame(g.frame_ids[k])
+        for items in (g.frame_ids, g.timestamps, g.poses, g.intrinsics, g.centres, g.inv_depth):
+            del items[k]
+
+    def _retire_frames(self) -> None:
+        """Drop old patches' edges; frames with no edges left get their final pose."""
+        g = self.graph
+        n = len(g)
+        self._keep_edges(g.source >= n - self.config.removal_window)
+        first_free = n - self.config.optimization_window
+        while len(g) > 1 and first_free > 0 and not bool(((g.source == 0) | (g.target == 0)).any()):
+            frame = g.frame_ids[0]
+            self._finalise(frame, SE3(g.poses[0]))
+            self._delete_position(0)
+            first_free -= 1
+
+    def _finalise(self, frame: int, pose: SE3) -> None:
+        self.anchors[frame] = _Anchor(reference=None, pose=pose)
+        if self.on_final_pose is not None:
+            self.on_final_pose(frame, self.timestamps[frame], pose)
+        # Frames anchored to final frames only are final now too.
+        for other, anchor in list(self.anchors.items()):
+            if anchor.final or frame not in anchor.dependencies():
+                continue
+            if all(
+                d not in self.graph.frame_ids and self.anchors[d].final
+                for d in anchor.dependencies()
+            ):
+                self._finalise(other, self._pose_of(other))
+
+    def _pose_of(self, frame: int) -> SE3:
+        if frame in self.graph.frame_ids:
+            return SE3(self.graph.poses[self.graph.frame_ids.index(frame)])
+        anchor = self.anchors[frame]
+        if anchor.final:
+            return anchor.pose
+        start = self._pose_of(anchor.reference)
+        if anchor.towards is None:
+            return start.compose(anchor.pose)
+        end = self._pose_of(anchor.towards)
+        return start.retract(anchor.fraction * start.inv().compose(end).log())

@@ -1,0 +1,163 @@
+"""What the odometry asks of a flow predictor, and the network's implementation.
+
+The odometry owns the geometry (poses, patch depths, the graph, the bundle adjustment);
+a predictor owns the appearance: it picks each frame's patch centres and, for the edges
+of the graph at their current reprojections, predicts the flow correction δ and the
+confidence Σ. The network predictor below is the paper's; tests use a flow oracle built
+from ground truth, which exercises everything else unchanged.
+
+Coordinates are at the 1/4 feature resolution: feature pixel x covers image pixels
+4x … 4x + 3, so image pixel u is feature coordinate (u − 1.5) / 4.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import torch
+
+from salientvo.nn.config import FEATURE_STRIDE
+from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
+from salientvo.nn.network import SalientVONet
+from salientvo.nn.salient import SalientConfig, select_random, select_salient
+
+#: image pixel u ↔ feature coordinate (u − IMAGE_TO_FEATURE_OFFSET) / FEATURE_STRIDE
+IMAGE_TO_FEATURE_OFFSET = (FEATURE_STRIDE - 1) / 2.0
+
+
+def image_to_feature(uv: torch.Tensor) -> torch.Tensor:
+    return (uv - IMAGE_TO_FEATURE_OFFSET) / FEATURE_STRIDE
+
+
+def feature_to_image(xy: torch.Tensor) -> torch.Tensor:
+    return xy * FEATURE_STRIDE + IMAGE_TO_FEATURE_OFFSET
+
+
+def feature_intrinsics(intrinsics: torch.Tensor) -> torch.Tensor:
+    """Image intrinsics (..., 4) → intrinsics of the 1/4-resolution feature grid."""
+    fx, fy, cx, cy = intrinsics.unbind(-1)
+    s = FEATURE_STRIDE
+    return torch.stack(
+        [fx / s, fy / s, (cx - IMAGE_TO_FEATURE_OFFSET) / s, (cy - IMAGE_TO_FEATURE_OFFSET) / s], -1
+    )
+
+
+@dataclass(frozen=True)
+class FlowRequest:
+    frame_ids: tuple[int, ...]  # permanent id of the frame at each graph position
+    patches_per_frame: int
+    source: torch.Tensor  # (E,) graph positions
+    target: torch.Tensor  # (E,)
+    patch: torch.Tensor  # (E,) patch index = source position · M + local index
+    coords: torch.Tensor  # (E, P, P, 2) current reprojections (feature pixels)
+    hidden: torch.Tensor  # (E, D)
+
+
+@dataclass(frozen=True)
+class FlowPrediction:
+    delta: torch.Tensor  # (E, 2) feature pixels
+    weight: torch.Tensor  # (E, 2) in [0, 1]
+    hidden: torch.Tensor  # (E, D)
+
+
+class FlowPredictor(Protocol):
+    #: width of the per-edge hidden state (0 for stateless predictors)
+    hidden_dim: int
+    #: patches are (2·patch_radius + 1)² feature pixels
+    patch_radius: int
+
+    def add_frame(
+        self, frame_id: int, image: torch.Tensor, generator: torch.Generator
+    ) -> torch.Tensor:
+        """Take a new frame (3, H, W) uint8 and return its patch centres (M, 2)."""
+        ...
+
+    def drop_frame(self, frame_id: int) -> None:
+        """Forget a frame that left the graph."""
+        ...
+
+    def predict(self, request: FlowRequest) -> FlowPrediction: ...
+
+
+@dataclass
+class _FrameFeatures:
+    pyramid: list[torch.Tensor]  # per level (H_l, W_l, C) channels-last
+    patches: torch.Tensor  # (M, C, P, P)
+    context: torch.Tensor  # (M, D)
+
+
+class NetworkPredictor:
+    """The paper's predictor: encoders, salient (or random) patches, correlation, update."""
+
+    def __init__(
+        self, network: SalientVONet, num_patches: int, salient: bool, nms_radius: int
+    ) -> None:
+        self.network = network.eval()
+        self.config = network.config
+        self.hidden_dim = network.config.context_dim
+        self.patch_radius = network.config.patch_radius
+        self.num_patches = num_patches
+        self.salient = salient
+        self.salient_config = SalientConfig(
+            num_patches=num_patches, nms_radius=nms_radius, border=network.config.patch_radius
+        )
+        self.frames: dict[int, _FrameFeatures] = {}
+        self.last_shortfall = 0
+
+    @torch.no_grad()
+    def add_frame(
+        self, frame_id: int, image: torch.Tensor, generator: torch.Generator
+    ) -> torch.Tensor:
+        device = next(self.network.parameters()).device
+        encoded = self.network.encode(image[None].to(device))
+        fmap, cmap = encoded.matching, encoded.context
+        if self.salient:
+            selection = select_salient(fmap, self.salient_config)
+        else:
+            selection = select_random(
+                tuple(fmap.shape[:1] + fmap.shape[2:]),
+                self.num_patches,
+                generator,
+                border=self.patch_radius,
+                device=device,
+            )
+        self.last_shortfall = int(selection.shortfall[0])
+        centres = selection.coords[0]
+        frame = torch.zeros(centres.shape[0], dtype=torch.long, device=device)
+        pf = patch_features(fmap, frame, centres, self.patch_radius)
+        ctx = patch_features(cmap, frame, centres, 0)[:, :, 0, 0]
+        pyramid = [level[0] for level in feature_pyramid(fmap, self.config.corr_levels)]
+        self.frames[frame_id] = _FrameFeatures(pyramid=pyramid, patches=pf, context=ctx)
+        return centres
+
+    def drop_frame(self, frame_id: int) -> None:
+        self.frames.pop(frame_id, None)
+
+    @torch.no_grad()
+    def predict(self, request: FlowRequest) -> FlowPrediction:
+        frames = [self.frames[i] for i in request.frame_ids]
+        pyramid = [
+            torch.stack([f.pyramid[level] for f in frames])
+            for level in range(len(self.config.corr_levels))
+        ]
+        patches = torch.cat([f.patches for f in frames])
+        context = torch.cat([f.context for f in frames])
+        corr = correlate(
+            pyramid,
+            self.config.corr_levels,
+            patches,
+            request.patch,
+            request.target,
+            request.coords,
+            self.config.corr_radius,
+        )
+        out = self.network.update(
+            request.hidden,
+            context[request.patch],
+            corr,
+            request.source,
+            request.target,
+            request.patch,
+        )
+        return FlowPrediction(delta=out.delta, weight=out.weight, hidden=out.hidden)

@@ -1,0 +1,108 @@
+"""The odometry's geometry, isolated from the network: with a flow oracle in place of the
+network (true reprojections, Σ = 1, Σ = 0 where occluded), the patch graph, keyframes,
+motion model and bundle adjustment must recover synthetic trajectories."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from salientvo.data.sequence import ImageSequence
+from salientvo.data.synthetic.effects import LIGHTS_PRESET
+from salientvo.data.synthetic.motion import MotionConfig, MotionKind
+from salientvo.data.synthetic.scene import SceneFamily
+from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
+from salientvo.data.tartanair import read_tartanair
+from salientvo.geometry.lie import SE3
+from salientvo.geometry.metrics import absolute_trajectory_error
+from salientvo.geometry.trajectory import Trajectory
+from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.odometry import TrackingStatus, VisualOdometry
+from tests.vo.oracle import FlowOracle
+
+#: the bar: ATE (Sim(3)-aligned) below this fraction of the path length
+ATE_FRACTION = 0.005
+FRAMES = 100
+
+
+def run(seq: ImageSequence, config=CPU_PRESET):
+    vo = VisualOdometry(FlowOracle(seq, config.patches_per_frame), config)
+    K = torch.tensor(seq.calibration.intrinsics)
+    results = [
+        vo.track(torch.from_numpy(seq.image(i)).permute(2, 0, 1), float(seq.timestamps[i]), K)
+        for i in range(len(seq))
+    ]
+    return vo, results, vo.finish()
+
+
+def render(tmp_path, scene, kind, effects=None, seed=5):
+    config = SynthConfig(
+        frames=FRAMES, seed=seed, scene=scene, motion=MotionConfig(kind=kind), width=320, height=240
+    )
+    if effects is not None:
+        config = replace(config, effects=effects)
+    render_sequence(config, tmp_path / "seq")
+    return read_tartanair(tmp_path / "seq")
+
+
+@pytest.mark.parametrize(
+    ("scene", "kind", "effects"),
+    [
+        (SceneFamily.ROOM, MotionKind.WALK, None),
+        (SceneFamily.STREET, MotionKind.DRIVING, None),
+        (SceneFamily.CORRIDOR, MotionKind.HANDHELD, LIGHTS_PRESET),
+    ],
+)
+def test_recovers_synthetic_trajectories(tmp_path, scene, kind, effects):
+    seq = render(tmp_path, scene, kind, effects)
+    vo, results, traj = run(seq)
+    assert len(traj) == FRAMES and bool(torch.isfinite(traj.T_world_cam.data).all())
+    ate = absolute_trajectory_error(seq.ground_truth, traj, "sim3").translation.rmse
+    length = seq.ground_truth.path_length()
+    assert ate < ATE_FRACTION * length, f"ATE {ate:.4f} m over {length:.1f} m"
+    assert results[-1].status is TrackingStatus.TRACKING
+    # The first pose is the identity (the trajectory's origin and orientation).
+    torch.testing.assert_close(traj.T_world_cam.data[0], SE3.identity(dtype=torch.float64).data)
+    # The graph stays bounded by the removal window.
+    assert len(vo.graph) <= CPU_PRESET.removal_window + CPU_PRESET.keyframe_index + 2
+
+
+def test_a_static_start_waits_for_motion(tmp_path):
+    moving = render(tmp_path, SceneFamily.ROOM, MotionKind.WALK)
+    still = 10
+    order = [0] * still + list(range(FRAMES - still))
+    T = moving.ground_truth.T_world_cam[torch.tensor(order)]
+    seq = ImageSequence(
+        name="static-start",
+        image_paths=tuple(moving.image_paths[i] for i in order),
+        timestamps=np.arange(len(order), dtype=np.float64),
+        calibration=moving.calibration,
+        ground_truth=Trajectory(torch.arange(len(order), dtype=torch.float64), T),
+        depth_paths=tuple(moving.depth_paths[i] for i in order),
+    )
+    _, results, traj = run(seq)
+    statuses = [r.status for r in results[:still]]
+    assert statuses[0] is TrackingStatus.INITIALISING
+    assert all(s is TrackingStatus.STATIC for s in statuses[1:still])
+    # The static frames get the first frame's pose (the identity), not a failure.
+    for k in range(still):
+        torch.testing.assert_close(
+            traj.T_world_cam.data[k], traj.T_world_cam.data[0], atol=1e-6, rtol=0
+        )
+    ate = absolute_trajectory_error(seq.ground_truth, traj, "sim3").translation.rmse
+    assert ate < ATE_FRACTION * seq.ground_truth.path_length()
+
+
+def test_same_input_gives_a_bit_identical_trajectory(tmp_path):
+    seq = render(tmp_path, SceneFamily.ROOM, MotionKind.WALK, seed=8)
+    seq = replace(
+        seq,
+        image_paths=seq.image_paths[:40],
+        depth_paths=seq.depth_paths[:40],
+        timestamps=seq.timestamps[:40],
+        ground_truth=seq.ground_truth.subset(list(range(40))),
+    )
+    _, _, a = run(seq)
+    _, _, b = run(seq)
+    assert torch.equal(a.T_world_cam.data, b.T_world_cam.data)
