@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from salientvo import __version__
-from salientvo.cli import selfcheck, synth
+from salientvo.cli import run, selfcheck, synth
 from salientvo.cli.runtime import tune_allocator
 
 
@@ -20,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
     selfcheck.add_parser(subparsers)
     synth.add_parser(subparsers)
+    run.add_parser(subparsers)
     return parser
 
 

@@ -136,6 +136,31 @@ class Trajectory:
         atomic_write_text(Path(path), "\n".join(lines) + ("\n" if lines else ""))
 
 
+class TUMWriter:
+    """Appends poses to a TUM file as they become final (each line flushed), then rewrites
+    the whole file atomically, in timestamp order, at the end. A run that is killed
+    leaves a valid file holding every finished pose."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._handle = open(self.path, "w")  # noqa: SIM115 - kept open while poses arrive
+
+    def append(self, timestamp: float, pose: SE3) -> None:
+        values = [float(timestamp), *pose.data.detach().to("cpu", torch.float64).tolist()]
+        self._handle.write(" ".join(_format(v) for v in values) + "\n")
+        self._handle.flush()
+
+    def finish(self, trajectory: Trajectory) -> None:
+        self.close()
+        order = torch.argsort(trajectory.timestamps, stable=True)
+        trajectory.subset(order).save_tum(self.path)
+
+    def close(self) -> None:
+        if not self._handle.closed:
+            self._handle.close()
+
+
 def _format(value: float) -> str:
     # repr gives the shortest text that reads back to the same float64.
     return repr(float(value))

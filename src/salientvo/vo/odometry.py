@@ -34,7 +34,7 @@ from salientvo.geometry.reprojection import Edges, reproject_patches
 from salientvo.geometry.trajectory import Trajectory
 from salientvo.optim.ba import bundle_adjust
 from salientvo.vo.config import VOConfig
-from salientvo.vo.predictor import FlowPredictor, FlowRequest, feature_intrinsics
+from salientvo.vo.predictor import FlowPredictor, FlowRequest, feature_intrinsics, feature_to_image
 
 #: DPVO's mix of full and translation-only flow in the keyframe test
 KEYFRAME_FLOW_BETA = 0.5
@@ -44,6 +44,14 @@ INITIAL_INV_DEPTH_MAX = 1.0
 DEPTH_SEED_FRAMES = 3
 #: the static test uses the edges predicted with at least this confidence
 STATIC_MIN_WEIGHT = 0.5
+
+
+def _colours_at(image: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+    """RGB (M, 3) uint8 of an image (3, H, W) at feature-grid centres (M, 2)."""
+    uv = feature_to_image(centres.cpu()).round().long()
+    h, w = image.shape[-2:]
+    u, v = uv[:, 0].clamp(0, w - 1), uv[:, 1].clamp(0, h - 1)
+    return image[:, v, u].T.to(torch.uint8).cpu()
 
 
 class TrackingStatus(StrEnum):
@@ -86,6 +94,7 @@ class _Graph:
     intrinsics: list[torch.Tensor] = field(default_factory=list)  # (4,) feature-grid
     centres: list[torch.Tensor] = field(default_factory=list)  # (M, 2) per frame
     inv_depth: list[torch.Tensor] = field(default_factory=list)  # (M,) per frame
+    colours: list[torch.Tensor] = field(default_factory=list)  # (M, 3) uint8 per frame
     source: torch.Tensor | None = None  # (E,) positions
     target: torch.Tensor | None = None
     local: torch.Tensor | None = None  # (E,) patch index within its frame
@@ -116,6 +125,8 @@ class VisualOdometry:
         self.image_size: tuple[int, int] | None = None
         self.dtype = torch.float32
         self.pending_static: list[tuple[int, float]] = []
+        self.retired_points: list[torch.Tensor] = []
+        self.retired_colours: list[torch.Tensor] = []
 
     # ------------------------------------------------------------------ public API
     def track(self, image: torch.Tensor, timestamp: float, intrinsics: torch.Tensor) -> FrameResult:
@@ -143,7 +154,9 @@ class VisualOdometry:
             self.pending_static.append((frame, probe))
             self.predictor.drop_frame(frame)
             return FrameResult(frame, timestamp, self._pose_of(frame), TrackingStatus.STATIC)
-        self._append_frame(frame, timestamp, pose, K, centres, inv_depth)
+        self._append_frame(
+            frame, timestamp, pose, K, centres, inv_depth, _colours_at(image, centres)
+        )
         self._anchor_static_frames(frame, probe)
         self._add_edges()
         if not self.initialised and len(self.graph) >= self.config.init_frames:
@@ -193,8 +206,9 @@ class VisualOdometry:
         recent = torch.cat(g.inv_depth[-DEPTH_SEED_FRAMES:])
         return torch.full((count,), float(recent.median()), dtype=self.dtype)
 
-    def _append_frame(self, frame, timestamp, pose, K, centres, inv_depth) -> None:
+    def _append_frame(self, frame, timestamp, pose, K, centres, inv_depth, colours) -> None:
         g = self.graph
+        g.colours.append(colours)
         g.frame_ids.append(frame)
         g.timestamps.append(float(timestamp))
         g.poses.append(pose.to(self.dtype))
@@ -376,7 +390,15 @@ class VisualOdometry:
         g.source = g.source - (g.source > k).long()
         g.target = g.target - (g.target > k).long()
         self.predictor.drop_frame(g.frame_ids[k])
-        for items in (g.frame_ids, g.timestamps, g.poses, g.intrinsics, g.centres, g.inv_depth):
+        for items in (
+            g.frame_ids,
+            g.timestamps,
+            g.poses,
+            g.intrinsics,
+            g.centres,
+            g.inv_depth,
+            g.colours,
+        ):
             del items[k]
 
     def _retire_frames(self) -> None:
@@ -388,6 +410,8 @@ class VisualOdometry:
         while len(g) > 1 and first_free > 0 and not bool(((g.source == 0) | (g.target == 0)).any()):
             frame = g.frame_ids[0]
             self._finalise(frame, SE3(g.poses[0]))
+            self.retired_points.append(self._frame_points(0))
+            self.retired_colours.append(g.colours[0])
             self._delete_position(0)
             first_free -= 1
 
@@ -404,6 +428,23 @@ class VisualOdometry:
                 for d in anchor.dependencies()
             ):
                 self._finalise(other, self._pose_of(other))
+
+    def _frame_points(self, position: int) -> torch.Tensor:
+        """World points (M, 3) of a graph frame's patch centres."""
+        g = self.graph
+        fx, fy, cx, cy = g.intrinsics[position].unbind(-1)
+        c, d = g.centres[position], g.inv_depth[position]
+        rays = torch.stack([(c[:, 0] - cx) / fx, (c[:, 1] - cy) / fy, torch.ones_like(d)], -1)
+        return SE3(g.poses[position]).act(rays / d[:, None])
+
+    def points(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The patch point cloud: world points (N, 3) and their colours (N, 3) uint8."""
+        current = [self._frame_points(i) for i in range(len(self.graph))]
+        pts = self.retired_points + current
+        cols = self.retired_colours + list(self.graph.colours)
+        if not pts:
+            return torch.zeros(0, 3), torch.zeros(0, 3, dtype=torch.uint8)
+        return torch.cat(pts), torch.cat(cols)
 
     def _pose_of(self, frame: int) -> SE3:
         if frame in self.graph.frame_ids:

@@ -129,13 +129,24 @@ class NetworkPredictor:
         ctx = patch_features(cmap, frame, centres, 0)[:, :, 0, 0]
         pyramid = [level[0] for level in feature_pyramid(fmap, self.config.corr_levels)]
         self.frames[frame_id] = _FrameFeatures(pyramid=pyramid, patches=pf, context=ctx)
-        return centres
+        return centres.cpu()
 
     def drop_frame(self, frame_id: int) -> None:
         self.frames.pop(frame_id, None)
 
     @torch.no_grad()
     def predict(self, request: FlowRequest) -> FlowPrediction:
+        device = next(self.network.parameters()).device
+        if request.coords.device != device:
+            request = FlowRequest(
+                request.frame_ids,
+                request.patches_per_frame,
+                request.source.to(device),
+                request.target.to(device),
+                request.patch.to(device),
+                request.coords.to(device),
+                request.hidden.to(device),
+            )
         frames = [self.frames[i] for i in request.frame_ids]
         pyramid = [
             torch.stack([f.pyramid[level] for f in frames])
@@ -160,4 +171,6 @@ class NetworkPredictor:
             request.target,
             request.patch,
         )
-        return FlowPrediction(delta=out.delta, weight=out.weight, hidden=out.hidden)
+        return FlowPrediction(
+            delta=out.delta.cpu(), weight=out.weight.cpu(), hidden=out.hidden.cpu()
+        )

@@ -1,0 +1,226 @@
+"""Camera input for ``salientvo run``: an image folder or a video, and a calibration file.
+
+* Image folders: PNG/JPG (and other common formats) in natural sort order (``frame2`` before
+  ``frame10``); grey or colour. Timestamps come from a timestamps file (one per image),
+  else from numbers in the file names (TUM-style seconds, ``1341847980.722988.png``, or
+  EuRoC-style nanoseconds, ``1403715274312143104.png``), else from the frame index and
+  the frame rate.
+* Videos (anything OpenCV's FFmpeg backend opens): frames with the video's own timestamps.
+* Calibration: a text file ``fx fy cx cy [k1 k2 p1 p2 [k3]]`` in pixels of the input
+  images; with distortion coefficients the images are undistorted (same intrinsics).
+
+Frames are cropped at the right and bottom to multiples of the network's stride (4),
+which leaves the intrinsics unchanged.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from salientvo.data.images import IMAGE_SUFFIXES, ImageReadError, read_rgb
+from salientvo.data.sequence import Calibration
+
+#: frame sizes are cropped to multiples of this (the network's stride)
+SIZE_MULTIPLE = 4
+#: a number in a file name larger than this is a timestamp in nanoseconds
+NANOSECOND_THRESHOLD = 1e14
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+DEFAULT_FPS = 30.0
+
+
+class InputError(ValueError):
+    """Bad camera input: the message names the file (and line) and what is wrong."""
+
+
+def read_calibration(path: str | os.PathLike[str]) -> Calibration:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: calibration file not found")
+    text = " ".join(line.split("#")[0] for line in path.read_text().splitlines())
+    fields = text.replace(",", " ").split()
+    if len(fields) not in (4, 8, 9):
+        raise InputError(
+            f"{path}: expected 4, 8 or 9 values (fx fy cx cy [k1 k2 p1 p2 [k3]]), got {len(fields)}"
+        )
+    try:
+        values = [float(v) for v in fields]
+    except ValueError:
+        raise InputError(f"{path}: cannot parse the calibration values {fields}") from None
+    if not all(np.isfinite(values)):
+        raise InputError(f"{path}: non-finite calibration value")
+    fx, fy, cx, cy = values[:4]
+    if fx <= 0 or fy <= 0:
+        raise InputError(f"{path}: focal lengths must be positive, got fx={fx:g}, fy={fy:g}")
+    distortion = tuple(values[4:]) + (0.0,) * (9 - len(values)) if len(values) > 4 else (0.0,) * 5
+    return Calibration(fx, fy, cx, cy, distortion[:5])
+
+
+def natural_key(path: Path) -> list[object]:
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
+
+
+def _name_timestamp(path: Path) -> float | None:
+    match = re.fullmatch(r"(\d+(?:\.\d+)?)", path.stem)
+    if match is None:
+        return None
+    value = float(match.group(1))
+    return value * 1e-9 if value > NANOSECOND_THRESHOLD else value
+
+
+def read_timestamps_file(path: str | os.PathLike[str], count: int) -> np.ndarray:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: timestamps file not found")
+    values = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        line = line.split("#")[0].strip()
+        if not line:
+            continue
+        try:
+            values.append(float(line.split()[0].replace(",", "")))
+        except ValueError:
+            raise InputError(f"{path}:{number}: cannot parse a timestamp from {line!r}") from None
+    if len(values) != count:
+        raise InputError(f"{path}: {len(values)} timestamps for {count} images")
+    return np.asarray(values, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Frame:
+    index: int  # position in the input (before striding)
+    timestamp: float
+    image: np.ndarray  # (H, W, 3) uint8 RGB, cropped to multiples of 4, undistorted
+
+
+class CameraInput:
+    """Frames of an image folder or a video, undistorted and cropped."""
+
+    def __init__(
+        self,
+        source: str | os.PathLike[str],
+        calibration: Calibration,
+        timestamps: str | os.PathLike[str] | None = None,
+        fps: float | None = None,
+        stride: int = 1,
+        skip: int = 0,
+        max_frames: int | None = None,
+    ) -> None:
+        self.source = Path(source)
+        self.calibration = calibration
+        if stride < 1 or skip < 0 or (max_frames is not None and max_frames < 1):
+            raise InputError("--stride must be >= 1, --skip >= 0 and --max-frames >= 1")
+        if fps is not None and fps <= 0:
+            raise InputError("--fps must be positive")
+        self.stride, self.skip, self.max_frames = stride, skip, max_frames
+        self.fps = fps
+        if self.source.is_dir():
+            self.kind = "folder"
+            self.paths = sorted(
+                (p for p in self.source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                key=natural_key,
+            )
+            if not self.paths:
+                raise InputError(f"{self.source}: no images found (png, jpg, …)")
+            self.timestamps = self._folder_timestamps(timestamps)
+        elif self.source.is_file():
+            self.kind = "video"
+            if timestamps is not None:
+                raise InputError(
+                    "--timestamps is for image folders; a video has its own timestamps"
+                )
+            capture = cv2.VideoCapture(str(self.source))
+            ok = capture.isOpened() and capture.read()[0]
+            capture.release()
+            if not ok:
+                raise InputError(f"{self.source}: cannot open as a video")
+        else:
+            raise InputError(f"{self.source}: no such folder or video file")
+        self._maps: tuple[np.ndarray, np.ndarray] | None = None
+        self.size: tuple[int, int] | None = None
+
+    def _folder_timestamps(self, timestamps) -> np.ndarray:
+        if timestamps is not None:
+            return read_timestamps_file(timestamps, len(self.paths))
+        from_names = [_name_timestamp(p) for p in self.paths]
+        if self.fps is None and all(t is not None for t in from_names):
+            return np.asarray(from_names, dtype=np.float64)
+        return np.arange(len(self.paths), dtype=np.float64) / (self.fps or DEFAULT_FPS)
+
+    def _selected(self, total: int | None) -> Iterator[int]:
+        count = 0
+        index = self.skip
+        while total is None or index < total:
+            if self.max_frames is not None and count >= self.max_frames:
+                return
+            yield index
+            count += 1
+            index += self.stride
+
+    def _prepare(self, rgb: np.ndarray, name: str) -> np.ndarray:
+        h, w = rgb.shape[:2]
+        if self.size is None:
+            self.size = (h, w)
+            if h < 32 or w < 32:
+                raise InputError(f"{name}: image of {w}x{h} pixels is too small")
+        elif (h, w) != self.size:
+            raise InputError(
+                f"{name}: image is {w}x{h}, but the first image was {self.size[1]}x{self.size[0]}"
+            )
+        if any(self.calibration.distortion):
+            if self._maps is None:
+                c = self.calibration
+                K = np.array([[c.fx, 0, c.cx], [0, c.fy, c.cy], [0, 0, 1.0]])
+                self._maps = cv2.initUndistortRectifyMap(
+                    K, np.array(c.distortion), None, K, (w, h), cv2.CV_32FC1
+                )
+            rgb = cv2.remap(rgb, *self._maps, cv2.INTER_LINEAR)
+        return np.ascontiguousarray(rgb[: h - h % SIZE_MULTIPLE, : w - w % SIZE_MULTIPLE])
+
+    def __iter__(self) -> Iterator[Frame]:
+        if self.kind == "folder":
+            for i in self._selected(len(self.paths)):
+                try:
+                    rgb = read_rgb(self.paths[i])
+                except ImageReadError as exc:
+                    raise InputError(str(exc)) from None
+                yield Frame(i, float(self.timestamps[i]), self._prepare(rgb, str(self.paths[i])))
+            return
+        capture = cv2.VideoCapture(str(self.source))
+        try:
+            wanted = self._selected(None)
+            target = next(wanted, None)
+            index = 0
+            fps = self.fps or capture.get(cv2.CAP_PROP_FPS) or DEFAULT_FPS
+            while target is not None:
+                ok, bgr = capture.read()
+                if not ok:
+                    return
+                if index == target:
+                    ms = capture.get(cv2.CAP_PROP_POS_MSEC)
+                    timestamp = ms / 1000.0 if ms > 0 or index == 0 else index / fps
+                    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                    yield Frame(
+                        index, timestamp, self._prepare(rgb, f"{self.source} frame {index}")
+                    )
+                    target = next(wanted, None)
+                index += 1
+        finally:
+            capture.release()
+
+    def __len__(self) -> int:
+        """Frames that will be produced (video: estimated from its frame count)."""
+        if self.kind == "folder":
+            total = len(self.paths)
+        else:
+            capture = cv2.VideoCapture(str(self.source))
+            total = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+            capture.release()
+        n = max(0, -(-(total - self.skip) // self.stride))
+        return min(n, self.max_frames) if self.max_frames is not None else n

@@ -1,0 +1,1 @@
+"""Pictures and exports: trajectory plots, point clouds."""
