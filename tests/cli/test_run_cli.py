@@ -70,7 +70,7 @@ def test_two_runs_give_identical_files_and_stride_is_reported(sequence, tmp_path
     assert a.returncode == 0 and b.returncode == 0
     assert (tmp_path / "a.txt").read_bytes() == (tmp_path / "b.txt").read_bytes()
     c = run_cli(*args, "--out", tmp_path / "c.txt", "--stride", 2)
-    assert c.returncode == 0 and "--stride 2" in c.stdout
+    assert c.returncode == 0 and "--stride 2: every 2-th" in c.stdout
     assert len(Trajectory.load_tum(tmp_path / "c.txt")) == FRAMES // 2
 
 

@@ -104,7 +104,7 @@ def main(args: argparse.Namespace) -> int:
     intrinsics = torch.tensor(calibration.intrinsics)
     if args.stride > 1:
         print(
-            f"--stride {args.stride}: only every {args.stride}-th input frame is tracked and gets a pose"
+            f"--stride {args.stride}: every {args.stride}-th input frame is tracked and gets a pose"
         )
     vo = setup.odometry
     tic = time.perf_counter()
@@ -138,7 +138,6 @@ def main(args: argparse.Namespace) -> int:
         from salientvo.viz.plots import write_ply
 
         points, colours = vo.points()
-        print(
-            f"point cloud: {write_ply(args.save_ply, points.numpy(), colours.numpy())} ({len(points)} points)"
-        )
+        ply = write_ply(args.save_ply, points.numpy(), colours.numpy())
+        print(f"point cloud: {ply} ({len(points)} points)")
     return 0

@@ -23,7 +23,10 @@ processed frame gets a pose in the final trajectory.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -125,8 +128,19 @@ class VisualOdometry:
         self.image_size: tuple[int, int] | None = None
         self.dtype = torch.float32
         self.pending_static: list[tuple[int, float]] = []
+        #: wall-clock seconds spent per stage (CPU timings; on CUDA without synchronisation)
+        self.stage_seconds: dict[str, float] = defaultdict(float)
+        self.edge_counts: list[int] = []
         self.retired_points: list[torch.Tensor] = []
         self.retired_colours: list[torch.Tensor] = []
+
+    @contextmanager
+    def _timed(self, stage: str) -> Iterator[None]:
+        tic = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.stage_seconds[stage] += time.perf_counter() - tic
 
     # ------------------------------------------------------------------ public API
     def track(self, image: torch.Tensor, timestamp: float, intrinsics: torch.Tensor) -> FrameResult:
@@ -136,7 +150,8 @@ class VisualOdometry:
         self.timestamps[frame] = float(timestamp)
         if self.image_size is None:
             self.image_size = (int(image.shape[-2]), int(image.shape[-1]))
-        centres = self.predictor.add_frame(frame, image, self.generator)
+        with self._timed("features and patches"):
+            centres = self.predictor.add_frame(frame, image, self.generator)
         K = feature_intrinsics(torch.as_tensor(intrinsics, dtype=self.dtype))
         pose = self._predicted_pose(timestamp)
         inv_depth = self._initial_inv_depth(centres.shape[0])
@@ -285,35 +300,37 @@ class VisualOdometry:
         g = self.graph
         if g.source is None or g.source.numel() == 0:
             return
+        self.edge_counts.append(int(g.source.numel()))
         T, centres, inv_depth, K, edges, M = self._state()
-        coords = reproject_patches(
-            T, K, centres, inv_depth, edges, radius=self.predictor.patch_radius
-        ).coords
         P = 2 * self.predictor.patch_radius + 1
-        coords = coords.reshape(-1, P, P, 2)
+        with self._timed("reprojection"):
+            reprojection = reproject_patches(
+                T, K, centres, inv_depth, edges, radius=self.predictor.patch_radius
+            )
+        coords = reprojection.coords.reshape(-1, P, P, 2)
         request = FlowRequest(
             tuple(g.frame_ids), M, edges.source, edges.target, edges.patch, coords, g.hidden
         )
-        prediction = self.predictor.predict(request)
+        with self._timed("flow prediction"):
+            prediction = self.predictor.predict(request)
         g.hidden = prediction.hidden
-        centre = coords[:, P // 2, P // 2]
-        targets = (centre + prediction.delta).to(self.dtype)
+        targets = (coords[:, P // 2, P // 2] + prediction.delta).to(self.dtype)
         n = len(g)
         first_free = max(n - self.config.optimization_window, 1) if self.initialised else 1
-        free = torch.arange(n) >= first_free
         height, width = self.image_size
-        result = bundle_adjust(
-            T,
-            inv_depth,
-            centres,
-            K,
-            edges,
-            targets,
-            prediction.weight.to(self.dtype),
-            free_poses=free,
-            image_size=(height // 4, width // 4),
-            config=self.config.ba,
-        )
+        with self._timed("bundle adjustment"):
+            result = bundle_adjust(
+                T,
+                inv_depth,
+                centres,
+                K,
+                edges,
+                targets,
+                prediction.weight.to(self.dtype),
+                free_poses=torch.arange(n) >= first_free,
+                image_size=(height // 4, width // 4),
+                config=self.config.ba,
+            )
         for i in range(n):
             g.poses[i] = result.T_world_cam.data[i]
             g.inv_depth[i] = result.inv_depth[i * M : (i + 1) * M]
