@@ -12,6 +12,8 @@ Coordinates are at the 1/4 feature resolution: feature pixel x covers image pixe
 
 from __future__ import annotations
 
+import time
+from collections import defaultdict
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -104,6 +106,8 @@ class NetworkPredictor:
         )
         self.frames: dict[int, _FrameFeatures] = {}
         self.last_shortfall = 0
+        #: wall-clock seconds of the correlation and of the update operator (CPU timings)
+        self.stage_seconds: dict[str, float] = defaultdict(float)
 
     @torch.no_grad()
     def add_frame(
@@ -154,6 +158,7 @@ class NetworkPredictor:
         ]
         patches = torch.cat([f.patches for f in frames])
         context = torch.cat([f.context for f in frames])
+        tic = time.perf_counter()
         corr = correlate(
             pyramid,
             self.config.corr_levels,
@@ -163,6 +168,7 @@ class NetworkPredictor:
             request.coords,
             self.config.corr_radius,
         )
+        toc = time.perf_counter()
         out = self.network.update(
             request.hidden,
             context[request.patch],
@@ -171,6 +177,8 @@ class NetworkPredictor:
             request.target,
             request.patch,
         )
+        self.stage_seconds["correlation"] += toc - tic
+        self.stage_seconds["update operator"] += time.perf_counter() - toc
         return FlowPrediction(
             delta=out.delta.cpu(), weight=out.weight.cpu(), hidden=out.hidden.cpu()
         )
