@@ -15,6 +15,7 @@ pixel (u, v). The camera convention is the project's: x right, y down, z forward
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -228,16 +229,22 @@ def _camera_from_world(T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return R_wc.T, -R_wc.T @ t_wc
 
 
-def render_depth(scene: Scene, camera: PinholeCamera, T_world_cam: np.ndarray) -> np.ndarray:
-    """Exact z-depth (H, W) float32 at the pixel centres; +inf where nothing is seen."""
+def _covered_quads(
+    scene: Scene, camera: PinholeCamera, T_world_cam: np.ndarray
+) -> Iterator[tuple[int, tuple[int, int, int, int], _Coverage]]:
+    """Each potentially visible quad with its pixel box and the coverage of that box."""
     R, t = _camera_from_world(T_world_cam)
-    zbuf = np.zeros((camera.height, camera.width), np.float32)  # inverse depth, 0 = far
-    for _, q in _quads_in_camera(scene, R, t):
+    for index, q in _quads_in_camera(scene, R, t):
         box = _bbox(q, camera)
         cov = _coverage(q, camera, box) if box else None
-        if cov is None:
-            continue
-        x0, x1, y0, y1 = box
+        if cov is not None:
+            yield index, box, cov
+
+
+def render_depth(scene: Scene, camera: PinholeCamera, T_world_cam: np.ndarray) -> np.ndarray:
+    """Exact z-depth (H, W) float32 at the pixel centres; +inf where nothing is seen."""
+    zbuf = np.zeros((camera.height, camera.width), np.float32)  # inverse depth, 0 = far
+    for _, (x0, x1, y0, y1), cov in _covered_quads(scene, camera, T_world_cam):
         view = zbuf[y0:y1, x0:x1]
         np.copyto(view, cov.inv_z, where=cov.inside & (cov.inv_z > view))
     with np.errstate(divide="ignore"):
@@ -249,22 +256,15 @@ def render_colour(scene: Scene, camera: PinholeCamera, T_world_cam: np.ndarray,
     """Antialiased colour image (H, W, 3) float32 in [0, 1]."""
     config = config or RenderConfig()
     ss = camera.scaled(config.supersample)
-    R, t = _camera_from_world(T_world_cam)
     colour = np.zeros((ss.height, ss.width, 3), np.float32)
     zbuf = np.zeros((ss.height, ss.width), np.float32)
-    for index, q in _quads_in_camera(scene, R, t):
-        quad = scene.quads[index]
-        box = _bbox(q, ss)
-        cov = _coverage(q, ss, box) if box else None
-        if cov is None:
-            continue
-        x0, x1, y0, y1 = box
+    for index, (x0, x1, y0, y1), cov in _covered_quads(scene, ss, T_world_cam):
         zview = zbuf[y0:y1, x0:x1]
         closer = cov.inside & (cov.inv_z > zview)
         if not closer.any():
             continue
         np.copyto(zview, cov.inv_z, where=closer)
-        _draw_quad(quad, scene, cov, closer, colour[y0:y1, x0:x1])
+        _draw_quad(scene.quads[index], scene, cov, closer, colour[y0:y1, x0:x1])
     if config.supersample == 1:
         return colour
     return cv2.resize(colour, (camera.width, camera.height), interpolation=cv2.INTER_AREA)
