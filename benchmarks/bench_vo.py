@@ -50,9 +50,10 @@ def rss_mib() -> float:
 
 def track(folder: Path, preset: str, frames: int, report_memory_every: int = 0):
     seq = read_tartanair(folder)
-    setup = build_odometry(
-        replace(PRESETS[preset], seed=0), None, network_if_random=PRESET_NETWORKS[preset]
-    )
+    # static_flow 0: a random network's flow says nothing about motion, so no frame is
+    # skipped as static and every frame costs a full update.
+    config = replace(PRESETS[preset], seed=0, static_flow=0.0)
+    setup = build_odometry(config, None, network_if_random=PRESET_NETWORKS[preset])
     vo = setup.odometry
     K = torch.tensor(seq.calibration.intrinsics)
     images = [
