@@ -106,3 +106,46 @@ def test_same_input_gives_a_bit_identical_trajectory(tmp_path):
     _, _, a = run(seq)
     _, _, b = run(seq)
     assert torch.equal(a.T_world_cam.data, b.T_world_cam.data)
+
+
+class BlackoutOracle(FlowOracle):
+    """No confident flow into the frames of a stretch (as if the lights went out)."""
+
+    def __init__(self, sequence, num_patches, dark: range) -> None:
+        super().__init__(sequence, num_patches)
+        self.dark = dark
+
+    def predict(self, request):
+        out = super().predict(request)
+        ids = torch.tensor(request.frame_ids)[request.target]
+        dark = torch.tensor([int(i) in self.dark for i in ids])
+        out.weight[dark] = 0.0
+        return out
+
+
+def test_lost_frames_are_reported_and_tracking_restarts(tmp_path):
+    seq = render(tmp_path, SceneFamily.ROOM, MotionKind.WALK)
+    dark = range(40, 50)
+    vo = VisualOdometry(BlackoutOracle(seq, CPU_PRESET.patches_per_frame, dark), CPU_PRESET)
+    K = torch.tensor(seq.calibration.intrinsics)
+    statuses = [
+        vo.track(
+            torch.from_numpy(seq.image(i)).permute(2, 0, 1), float(seq.timestamps[i]), K
+        ).status
+        for i in range(len(seq))
+    ]
+    assert statuses[39] is TrackingStatus.TRACKING
+    lost = [i for i, s in enumerate(statuses) if s is TrackingStatus.LOST]
+    assert lost[: CPU_PRESET.lost_frames_to_reset] == list(
+        range(40, 40 + CPU_PRESET.lost_frames_to_reset)
+    )
+    assert TrackingStatus.REINITIALISED in statuses[45:]
+    assert statuses[-1] is TrackingStatus.TRACKING
+    traj = vo.finish()
+    assert len(traj) == FRAMES and bool(torch.isfinite(traj.T_world_cam.data).all())
+    # Frames that had left the optimisation window before the blackout keep exact poses.
+    settled = range(40 - CPU_PRESET.removal_window)
+    before = absolute_trajectory_error(
+        seq.ground_truth.subset(settled), traj.subset(settled), "sim3"
+    )
+    assert before.translation.rmse < ATE_FRACTION * seq.ground_truth.subset(settled).path_length()

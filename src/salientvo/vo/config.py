@@ -39,6 +39,10 @@ class VOConfig:
     #: before initialisation, a new frame whose median predicted flow is below this
     #: (pixels at 1/4 resolution) counts as static: it gets the previous pose
     static_flow: float = 2.0
+    #: the newest frame is lost when the mean confidence of the edges into it is below this
+    lost_confidence: float = 0.05
+    #: after this many lost frames in a row the graph is started again from the last pose
+    lost_frames_to_reset: int = 5
     selection: PatchSelectionMode = PatchSelectionMode.SALIENT
     nms_radius: int = 4
     #: seed of every random choice (random patches, initial inverse depths)

@@ -45,6 +45,8 @@ KEYFRAME_FLOW_BETA = 0.5
 INITIAL_INV_DEPTH_MAX = 1.0
 #: frames whose inverse depths seed a new frame's patches
 DEPTH_SEED_FRAMES = 3
+#: a skipped frame whose median flow (feature pixels) is below this has not moved at all
+STILL_FLOW = 0.25
 #: the static test uses the edges predicted with at least this confidence
 STATIC_MIN_WEIGHT = 0.5
 
@@ -61,6 +63,10 @@ class TrackingStatus(StrEnum):
     INITIALISING = "initialising"
     STATIC = "static"
     TRACKING = "tracking"
+    #: too little confident flow into the frame: its pose is the motion model's guess
+    LOST = "lost"
+    #: the first frame tracked again by a graph restarted after being lost
+    REINITIALISED = "re-initialised"
 
 
 @dataclass(frozen=True)
@@ -131,6 +137,11 @@ class VisualOdometry:
         #: wall-clock seconds spent per stage (CPU timings; on CUDA without synchronisation)
         self.stage_seconds: dict[str, float] = defaultdict(float)
         self.edge_counts: list[int] = []
+        self.lost_count = 0
+        self.restarted = False
+        #: the pose a new graph starts from (the identity at first, the last pose after a restart)
+        self.resume_pose = SE3.identity(dtype=self.dtype).data
+        self.last_confidence = 1.0
         self.retired_points: list[torch.Tensor] = []
         self.retired_colours: list[torch.Tensor] = []
 
@@ -156,14 +167,13 @@ class VisualOdometry:
         pose = self._predicted_pose(timestamp)
         inv_depth = self._initial_inv_depth(centres.shape[0])
         probe = (
-            self._probe_flow(frame, centres, inv_depth, pose, K)
+            self._probe_flow(frame, centres, inv_depth, K)
             if len(self.graph) and not self.initialised
             else None
         )
         if probe is not None and probe < self.config.static_flow:
-            # Not enough motion yet: the frame stays out of the graph. Its pose is placed
-            # on the way to the next kept frame in proportion to its measured flow, so a
-            # static frame gets exactly the previous pose and a slow one its share.
+            # Not enough motion yet: the frame stays out of the graph; its pose is set when
+            # the next frame is kept (see _anchor_static_frames).
             previous = self.graph.frame_ids[-1]
             self.anchors[frame] = _Anchor(reference=previous, pose=SE3.identity(dtype=self.dtype))
             self.pending_static.append((frame, probe))
@@ -172,19 +182,52 @@ class VisualOdometry:
         self._append_frame(
             frame, timestamp, pose, K, centres, inv_depth, _colours_at(image, centres)
         )
-        self._anchor_static_frames(frame, probe)
+        self._anchor_static_frames(frame)
         self._add_edges()
         if not self.initialised and len(self.graph) >= self.config.init_frames:
             for _ in range(self.config.init_iterations):
                 self._update()
             self.initialised = True
+            if self.restarted:
+                self.restarted = False
+                return FrameResult(
+                    frame, timestamp, self._pose_of(frame), TrackingStatus.REINITIALISED
+                )
         elif self.initialised:
             for _ in range(self.config.updates_per_frame):
                 self._update()
-            self._remove_keyframe()
-            self._retire_frames()
-        status = TrackingStatus.TRACKING if self.initialised else TrackingStatus.INITIALISING
-        return FrameResult(frame, timestamp, self._pose_of(frame), status)
+            return self._after_update(frame, timestamp)
+        return FrameResult(frame, timestamp, self._pose_of(frame), TrackingStatus.INITIALISING)
+
+    def _after_update(self, frame: int, timestamp: float) -> FrameResult:
+        """Lost-frame bookkeeping, then keyframe removal and retirement."""
+        pose = self._pose_of(frame)
+        if self.last_confidence < self.config.lost_confidence:
+            self.lost_count += 1
+            if self.lost_count >= self.config.lost_frames_to_reset:
+                self._restart()
+            else:
+                self._remove_keyframe()
+                self._retire_frames()
+            return FrameResult(frame, timestamp, pose, TrackingStatus.LOST)
+        self.lost_count = 0
+        self._remove_keyframe()
+        self._retire_frames()
+        return FrameResult(frame, timestamp, pose, TrackingStatus.TRACKING)
+
+    def _restart(self) -> None:
+        """Give every graph frame its final pose and start a new graph from the last one
+        (a new initialisation: the monocular scale of the new part is its own)."""
+        g = self.graph
+        self.resume_pose = g.poses[-1].clone()
+        while len(g) > 0:
+            self._finalise(g.frame_ids[0], SE3(g.poses[0]))
+            self.retired_points.append(self._frame_points(0))
+            self.retired_colours.append(g.colours[0])
+            self._delete_position(0)
+        self.initialised = False
+        self.restarted = True
+        self.lost_count = 0
 
     def finish(self) -> Trajectory:
         """The poses of every processed frame (final), in frame order."""
@@ -201,7 +244,7 @@ class VisualOdometry:
     def _predicted_pose(self, timestamp: float) -> torch.Tensor:
         g = self.graph
         if len(g) == 0:
-            return SE3.identity(dtype=self.dtype).data
+            return self.resume_pose.clone()
         if len(g) == 1:
             return g.poses[-1].clone()
         # Damped constant velocity (in the camera frame), scaled for uneven frame rates.
@@ -231,12 +274,15 @@ class VisualOdometry:
         g.centres.append(centres.to(self.dtype).cpu())
         g.inv_depth.append(inv_depth)
 
-    def _anchor_static_frames(self, kept: int, kept_flow: float | None) -> None:
-        """Frames skipped as static since the last kept frame: interpolate towards ``kept``
-        by their share of its flow (both measured from the same previous frame)."""
+    def _anchor_static_frames(self, kept: int) -> None:
+        """Frames skipped since the last kept frame: a still frame (flow below
+        ``STILL_FLOW``) keeps the previous pose exactly; a slowly moving one is placed
+        between its kept neighbours by time."""
         for frame, flow in self.pending_static:
             anchor = self.anchors[frame]
-            fraction = min(flow / kept_flow, 1.0) if kept_flow else 0.0
+            t0, t1 = self.timestamps[anchor.reference], self.timestamps[kept]
+            moving = flow >= STILL_FLOW and t1 > t0
+            fraction = (self.timestamps[frame] - t0) / (t1 - t0) if moving else 0.0
             self.anchors[frame] = _Anchor(
                 anchor.reference, anchor.pose, towards=kept, fraction=fraction
             )
@@ -314,6 +360,9 @@ class VisualOdometry:
         with self._timed("flow prediction"):
             prediction = self.predictor.predict(request)
         g.hidden = prediction.hidden
+        into_newest = (edges.target == len(g) - 1) & (edges.source != len(g) - 1)
+        if bool(into_newest.any()):
+            self.last_confidence = float(prediction.weight[into_newest].mean())
         targets = (coords[:, P // 2, P // 2] + prediction.delta).to(self.dtype)
         n = len(g)
         first_free = max(n - self.config.optimization_window, 1) if self.initialised else 1
@@ -335,13 +384,14 @@ class VisualOdometry:
             g.poses[i] = result.T_world_cam.data[i]
             g.inv_depth[i] = result.inv_depth[i * M : (i + 1) * M]
 
-    def _probe_flow(self, frame, centres, inv_depth, pose, K) -> float | None:
+    def _probe_flow(self, frame, centres, inv_depth, K) -> float | None:
         """Median predicted flow of the previous frame's patches into the new frame (None
         when no prediction is confident)."""
         g = self.graph
         M = g.centres[-1].shape[0]
         frame_ids = (*g.frame_ids[-1:], frame)
-        T = SE3(torch.stack([g.poses[-1], pose]))
+        # The new frame at the previous frame's pose: δ is then the whole apparent motion.
+        T = SE3(torch.stack([g.poses[-1], g.poses[-1]]))
         cen = torch.cat([g.centres[-1], centres.to(self.dtype).cpu()])
         dep = torch.cat([g.inv_depth[-1], inv_depth])
         Ks = torch.stack([g.intrinsics[-1], K])
