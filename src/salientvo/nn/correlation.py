@@ -58,10 +58,9 @@ def _bilinear_window(dots: torch.Tensor, frac: torch.Tensor, radius: int) -> tor
     """(…, G, G) integer-grid dot products → (…, (2r+1)²) bilinear correlations."""
     fx = frac[..., 0, None, None]
     fy = frac[..., 1, None, None]
-    # corr[v, u] at x + (u, v): bilinear between grid rows v, v+1 and columns u, u+1.
-    top = (1 - fx) * dots[..., :-1, :-1] + fx * dots[..., :-1, 1:]
-    bottom = (1 - fx) * dots[..., 1:, :-1] + fx * dots[..., 1:, 1:]
-    return ((1 - fy) * top + fy * bottom).flatten(-2)
+    # corr[v, u] at x + (u, v): interpolate between columns u, u+1, then rows v, v+1.
+    cols = dots[..., :-1] + fx * (dots[..., 1:] - dots[..., :-1])
+    return (cols[..., :-1, :] + fy * (cols[..., 1:, :] - cols[..., :-1, :])).flatten(-2)
 
 
 def _level_correlation(
@@ -91,8 +90,8 @@ def _level_correlation(
     ry = origin[:, 1, None, None] + offs[None, :, None]  # (E, S, 1)
     inside = ((rx >= 0) & (rx < W) & (ry >= 0) & (ry < H)).reshape(E, S * S)
     index = (ry.clamp(0, H - 1) * W + rx.clamp(0, W - 1)).reshape(E, S * S)
-    region = _gather(fmap, target, index) * inside[..., None]  # (E, S², C)
-    dots = torch.bmm(feats, region.transpose(1, 2))  # (E, K, S²)
+    region = _gather(fmap, target, index)  # (E, S², C); outside the map: clamped, masked below
+    dots = torch.bmm(feats, region.transpose(1, 2)) * inside[:, None, :]  # (E, K, S²)
     # Each pixel's grid inside the region.
     local = (ibase - lo[:, None, :]).clamp(0, S - G)  # (E, K, 2): grid start - region start
     g = torch.arange(G, device=coords.device)
