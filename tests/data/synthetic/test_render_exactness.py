@@ -189,12 +189,16 @@ def axis_swapped(T: SE3) -> SE3:
     return SE3.from_matrix(T.matrix() @ S)
 
 
-def check_epipolar_geometry(seq, pairs) -> None:
+def check_epipolar_geometry(
+    seq, pairs, bound: float = EPIPOLAR_BOUND_PX, control_factor: float = 3.0
+) -> None:
+    """Matches fit the ground truth's epipolar geometry within ``bound``; inverted and
+    axis-swapped poses miss it by more than ``control_factor`` times that."""
     T = seq.ground_truth.T_world_cam
     for i, j in pairs:
-        assert epipolar_residual(seq, i, j, T) < EPIPOLAR_BOUND_PX
-        assert epipolar_residual(seq, i, j, T.inv()) > 3 * EPIPOLAR_BOUND_PX
-        assert epipolar_residual(seq, i, j, axis_swapped(T)) > 3 * EPIPOLAR_BOUND_PX
+        assert epipolar_residual(seq, i, j, T) < bound
+        assert epipolar_residual(seq, i, j, T.inv()) > control_factor * bound
+        assert epipolar_residual(seq, i, j, axis_swapped(T)) > control_factor * bound
 
 
 def test_matched_features_satisfy_the_ground_truth_epipolar_geometry(sequence):
