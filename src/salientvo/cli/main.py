@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from salientvo import __version__
-from salientvo.cli import run, selfcheck, synth
+from salientvo.cli import run, score, selfcheck, synth
 from salientvo.cli.runtime import tune_allocator
 
 
@@ -21,6 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     selfcheck.add_parser(subparsers)
     synth.add_parser(subparsers)
     run.add_parser(subparsers)
+    score.add_parser(subparsers)
     return parser
 
 
