@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from salientvo import __version__
-from salientvo.cli import run, score, selfcheck, synth
+from salientvo.cli import evaluate, run, score, selfcheck, synth
 from salientvo.cli.runtime import tune_allocator
 
 
@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_parser(subparsers)
     run.add_parser(subparsers)
     score.add_parser(subparsers)
+    evaluate.add_parser(subparsers)
     return parser
 
 

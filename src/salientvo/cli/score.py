@@ -44,8 +44,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "score", help="ATE and RPE of a trajectory against ground truth", description=__doc__
     )
-    p.add_argument("--gt", required=True, type=Path, help="ground-truth trajectory (TUM or KITTI)")
-    p.add_argument("--est", required=True, type=Path, help="estimated trajectory (TUM or KITTI)")
+    p.add_argument(
+        "results",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="a results folder of 'salientvo eval' to re-score (instead of --gt/--est)",
+    )
+    p.add_argument("--gt", type=Path, help="ground-truth trajectory (TUM or KITTI)")
+    p.add_argument("--est", type=Path, help="estimated trajectory (TUM or KITTI)")
     p.add_argument("--align", choices=[a.value for a in Alignment], default="sim3")
     p.add_argument(
         "--max-diff", type=float, default=DEFAULT_MAX_DIFF_S, help="association tolerance (s)"
@@ -56,6 +63,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.results is not None:
+        return _rescore(args.results)
+    if args.gt is None or args.est is None:
+        print(
+            "salientvo score: error: give a results folder, or both --gt and --est", file=sys.stderr
+        )
+        return 2
     try:
         gt = load_any(args.gt)
         est = load_any(args.est)
@@ -95,4 +109,18 @@ def main(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "results.json", json.dumps(results, indent=2) + "\n")
         print(f"results: {args.out / 'results.json'}")
+    return 0
+
+
+def _rescore(folder: Path) -> int:
+    from salientvo.eval.benchmark import CONFIG_FILE, score_results
+
+    if not (folder / CONFIG_FILE).is_file():
+        print(
+            f"salientvo score: error: {folder}: not a results folder of 'salientvo eval'",
+            file=sys.stderr,
+        )
+        return 2
+    score_results(folder)
+    print((folder / "results.md").read_text())
     return 0

@@ -99,6 +99,36 @@ class Frame:
     image: np.ndarray  # (H, W, 3) uint8 RGB, cropped to multiples of 4, undistorted
 
 
+class FramePreparer:
+    """Checks that frames keep one size, undistorts them (same intrinsics) and crops them
+    to multiples of the network's stride."""
+
+    def __init__(self, calibration: Calibration) -> None:
+        self.calibration = calibration
+        self.size: tuple[int, int] | None = None
+        self._maps: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __call__(self, rgb: np.ndarray, name: str) -> np.ndarray:
+        h, w = rgb.shape[:2]
+        if self.size is None:
+            self.size = (h, w)
+            if h < 32 or w < 32:
+                raise InputError(f"{name}: image of {w}x{h} pixels is too small")
+        elif (h, w) != self.size:
+            raise InputError(
+                f"{name}: image is {w}x{h}, but the first image was {self.size[1]}x{self.size[0]}"
+            )
+        if any(self.calibration.distortion):
+            if self._maps is None:
+                c = self.calibration
+                K = np.array([[c.fx, 0, c.cx], [0, c.fy, c.cy], [0, 0, 1.0]])
+                self._maps = cv2.initUndistortRectifyMap(
+                    K, np.array(c.distortion), None, K, (w, h), cv2.CV_32FC1
+                )
+            rgb = cv2.remap(rgb, *self._maps, cv2.INTER_LINEAR)
+        return np.ascontiguousarray(rgb[: h - h % SIZE_MULTIPLE, : w - w % SIZE_MULTIPLE])
+
+
 class CameraInput:
     """Frames of an image folder or a video, undistorted and cropped."""
 
@@ -142,8 +172,7 @@ class CameraInput:
                 raise InputError(f"{self.source}: cannot open as a video")
         else:
             raise InputError(f"{self.source}: no such folder or video file")
-        self._maps: tuple[np.ndarray, np.ndarray] | None = None
-        self.size: tuple[int, int] | None = None
+        self.preparer = FramePreparer(calibration)
 
     def _folder_timestamps(self, timestamps) -> np.ndarray:
         if timestamps is not None:
@@ -164,24 +193,7 @@ class CameraInput:
             index += self.stride
 
     def _prepare(self, rgb: np.ndarray, name: str) -> np.ndarray:
-        h, w = rgb.shape[:2]
-        if self.size is None:
-            self.size = (h, w)
-            if h < 32 or w < 32:
-                raise InputError(f"{name}: image of {w}x{h} pixels is too small")
-        elif (h, w) != self.size:
-            raise InputError(
-                f"{name}: image is {w}x{h}, but the first image was {self.size[1]}x{self.size[0]}"
-            )
-        if any(self.calibration.distortion):
-            if self._maps is None:
-                c = self.calibration
-                K = np.array([[c.fx, 0, c.cx], [0, c.fy, c.cy], [0, 0, 1.0]])
-                self._maps = cv2.initUndistortRectifyMap(
-                    K, np.array(c.distortion), None, K, (w, h), cv2.CV_32FC1
-                )
-            rgb = cv2.remap(rgb, *self._maps, cv2.INTER_LINEAR)
-        return np.ascontiguousarray(rgb[: h - h % SIZE_MULTIPLE, : w - w % SIZE_MULTIPLE])
+        return self.preparer(rgb, name)
 
     def __iter__(self) -> Iterator[Frame]:
         if self.kind == "folder":

@@ -1,0 +1,1 @@
+"""Evaluation on the standard benchmarks: runs, scoring, tables."""
