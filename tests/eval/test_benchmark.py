@@ -76,3 +76,23 @@ def test_eval_errors(dataset, tmp_path, capsys):
     assert "no tartanair sequence named nope" in capsys.readouterr().err
     assert main(["score", str(tmp_path)]) == 2
     assert "not a results folder" in capsys.readouterr().err
+
+
+def test_plain_folders_are_a_dataset_too(dataset, tmp_path):
+    from salientvo.data.tartanair import read_tartanair
+
+    seq = read_tartanair(dataset / "seqA")
+    folder = tmp_path / "plain" / "walk"
+    (folder / "images").mkdir(parents=True)
+    for k, path in enumerate(seq.image_paths):
+        shutil.copy(path, folder / "images" / f"frame{k}.png")  # natural order: frame2 < frame10
+    (folder / "calib.txt").write_text(" ".join(map(str, seq.calibration.intrinsics)) + "\n")
+    (folder / "timestamps.txt").write_text("".join(f"{k}\n" for k in range(len(seq))))
+    seq.ground_truth.save_tum(folder / "groundtruth.txt")
+    out = tmp_path / "results"
+    assert (
+        main(["eval", "--dataset", "folder", "--root", str(tmp_path / "plain"), "--out", str(out)])
+        == 0
+    )
+    record = json.loads((out / "walk" / "trial_0.json").read_text())
+    assert record == {**record, "status": "ok", "frames": len(seq)}

@@ -25,7 +25,8 @@ import cv2
 import numpy as np
 
 from salientvo.data.images import IMAGE_SUFFIXES, ImageReadError, read_rgb
-from salientvo.data.sequence import Calibration
+from salientvo.data.sequence import Calibration, DatasetFormatError, ImageSequence
+from salientvo.geometry.trajectory import Trajectory, TrajectoryFormatError
 
 #: frame sizes are cropped to multiples of this (the network's stride)
 SIZE_MULTIPLE = 4
@@ -236,3 +237,36 @@ class CameraInput:
             capture.release()
         n = max(0, -(-(total - self.skip) // self.stride))
         return min(n, self.max_frames) if self.max_frames is not None else n
+
+
+#: a plain sequence folder for evaluation: ``images/`` (or the images beside the files),
+#: ``calib.txt``, optional ``timestamps.txt`` and a TUM ``groundtruth.txt``
+FOLDER_CALIBRATION = "calib.txt"
+FOLDER_GROUND_TRUTH = "groundtruth.txt"
+FOLDER_TIMESTAMPS = "timestamps.txt"
+
+
+def read_image_folder(path: str | os.PathLike[str], fps: float | None = None) -> ImageSequence:
+    """A plain sequence folder as an :class:`ImageSequence` (see the constants above)."""
+    root = Path(path)
+    images_dir = root / "images" if (root / "images").is_dir() else root
+    try:
+        calibration = read_calibration(root / FOLDER_CALIBRATION)
+        timestamps = root / FOLDER_TIMESTAMPS
+        camera = CameraInput(
+            images_dir,
+            calibration,
+            timestamps=timestamps if timestamps.is_file() else None,
+            fps=fps,
+        )
+    except InputError as exc:
+        raise DatasetFormatError(str(exc)) from None
+    ground_truth = None
+    if (root / FOLDER_GROUND_TRUTH).is_file():
+        try:
+            ground_truth = Trajectory.load_tum(root / FOLDER_GROUND_TRUTH)
+        except TrajectoryFormatError as exc:
+            raise DatasetFormatError(str(exc)) from None
+    return ImageSequence(
+        root.name, tuple(camera.paths), camera.timestamps, calibration, ground_truth
+    )

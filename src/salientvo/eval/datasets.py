@@ -7,6 +7,7 @@ from enum import StrEnum
 from pathlib import Path
 
 from salientvo.data.euroc import read_euroc
+from salientvo.data.folder import FOLDER_CALIBRATION, read_image_folder
 from salientvo.data.kitti import read_kitti
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
@@ -18,6 +19,8 @@ class Dataset(StrEnum):
     EUROC = "euroc"
     TUM = "tum"
     KITTI = "kitti"
+    #: plain folders: images/ (or images), calib.txt, groundtruth.txt (TUM), timestamps.txt
+    FOLDER = "folder"
 
 
 def _children(root: Path, marker: Callable[[Path], bool]) -> list[Path]:
@@ -39,7 +42,12 @@ def find_sequences(
         folders, reader = _children(root, lambda p: (p / "mav0").is_dir()), read_euroc
     elif dataset is Dataset.TUM:
         folders, reader = _children(root, lambda p: (p / "rgb.txt").is_file()), read_tum
-    else:
+    elif dataset is Dataset.FOLDER:
+        folders, reader = (
+            _children(root, lambda p: (p / FOLDER_CALIBRATION).is_file()),
+            read_image_folder,
+        )
+    else:  # KITTI
         if (root / "image_0").is_dir():
             folders = [root]
         else:
