@@ -7,50 +7,15 @@ from salientvo.data.tartanair import read_tartanair
 
 def test_synth_renders_a_sequence_with_a_preview(tmp_path, capsys):
     out = tmp_path / "seq"
-    code = main(
-        [
-            "synth",
-            "--out",
-            str(out),
-            "--frames",
-            "4",
-            "--size",
-            "80x60",
-            "--scene",
-            "corridor",
-            "--motion",
-            "handheld",
-            "--effects",
-            "lights,motion_blur=0.3",
-            "--preview",
-        ]
-    )
-    assert code == 0
+    args = ["synth", "--out", str(out), "--frames", "4", "--size", "80x60", "--scene", "corridor",
+            "--motion", "handheld", "--effects", "lights,motion_blur=0.3"]  # fmt: skip
+    assert main([*args, "--preview"]) == 0
     assert len(read_tartanair(out)) == 4
     assert (out / "preview.png").is_file()
     printed = capsys.readouterr().out
     assert "rendered 4 frames" in printed and "frames/s" in printed
     # Again: cached.
-    assert (
-        main(
-            [
-                "synth",
-                "--out",
-                str(out),
-                "--frames",
-                "4",
-                "--size",
-                "80x60",
-                "--scene",
-                "corridor",
-                "--motion",
-                "handheld",
-                "--effects",
-                "lights,motion_blur=0.3",
-            ]
-        )
-        == 0
-    )
+    assert main(args) == 0
     assert "cached" in capsys.readouterr().out
 
 

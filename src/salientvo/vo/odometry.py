@@ -221,10 +221,7 @@ class VisualOdometry:
         g = self.graph
         self.resume_pose = g.poses[-1].clone()
         while len(g) > 0:
-            self._finalise(g.frame_ids[0], SE3(g.poses[0]))
-            self.retired_points.append(self._frame_points(0))
-            self.retired_colours.append(g.colours[0])
-            self._delete_position(0)
+            self._retire_oldest()
         self.initialised = False
         self.restarted = True
         self.lost_count = 0
@@ -475,12 +472,16 @@ class VisualOdometry:
         self._keep_edges(g.source >= n - self.config.removal_window)
         first_free = n - self.config.optimization_window
         while len(g) > 1 and first_free > 0 and not bool(((g.source == 0) | (g.target == 0)).any()):
-            frame = g.frame_ids[0]
-            self._finalise(frame, SE3(g.poses[0]))
-            self.retired_points.append(self._frame_points(0))
-            self.retired_colours.append(g.colours[0])
-            self._delete_position(0)
+            self._retire_oldest()
             first_free -= 1
+
+    def _retire_oldest(self) -> None:
+        """The oldest graph frame leaves with its final pose; its patches join the cloud."""
+        g = self.graph
+        self._finalise(g.frame_ids[0], SE3(g.poses[0]))
+        self.retired_points.append(self._frame_points(0))
+        self.retired_colours.append(g.colours[0])
+        self._delete_position(0)
 
     def _finalise(self, frame: int, pose: SE3) -> None:
         self.anchors[frame] = _Anchor(reference=None, pose=pose)
