@@ -117,13 +117,13 @@ def _ground_truth_file(root: Path) -> Path | None:
     return texts[0] if texts else None
 
 
-def read_euroc(
-    path: str | os.PathLike[str], camera: str = "cam0", apply_T_BS: bool = True
-) -> ImageSequence:
-    root = Path(path)
-    cam = root / "mav0" / camera
-    if not cam.is_dir():
-        raise DatasetFormatError(f"{root}: not a EuRoC sequence (no mav0/{camera}/ folder)")
+def read_asl_camera(
+    platform: Path, camera: str = "cam0"
+) -> tuple[np.ndarray, tuple[Path, ...], Calibration, np.ndarray]:
+    """One camera of an ASL-format platform folder (EuRoC's ``mav0``, OIVIO's ``husky0``):
+    timestamps (s), image paths, calibration and T_BS, from ``camera/data.csv``,
+    ``camera/data/`` and ``camera/sensor.yaml``."""
+    cam = platform / camera
     data_csv = cam / "data.csv"
     if not data_csv.is_file():
         raise DatasetFormatError(f"{data_csv}: file not found")
@@ -136,6 +136,16 @@ def read_euroc(
     if missing is not None:
         raise DatasetFormatError(f"{data_csv}: listed image {missing.name} is missing")
     calibration, T_BS = read_sensor_yaml(cam / "sensor.yaml")
+    return stamps, images, calibration, T_BS
+
+
+def read_euroc(
+    path: str | os.PathLike[str], camera: str = "cam0", apply_T_BS: bool = True
+) -> ImageSequence:
+    root = Path(path)
+    if not (root / "mav0" / camera).is_dir():
+        raise DatasetFormatError(f"{root}: not a EuRoC sequence (no mav0/{camera}/ folder)")
+    stamps, images, calibration, T_BS = read_asl_camera(root / "mav0", camera)
     ground_truth = None
     gt_file = _ground_truth_file(root)
     if gt_file is not None:

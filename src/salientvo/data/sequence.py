@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,16 @@ class Calibration:
         return (self.fx, self.fy, self.cx, self.cy)
 
 
+class GroundTruthKind(StrEnum):
+    """What a sequence's ground truth measures."""
+
+    #: full camera poses (position and orientation)
+    POSES = "poses"
+    #: positions only (e.g. a laser tracker): orientations are identity placeholders, so
+    #: only position metrics (ATE) are meaningful, not RPE
+    POSITIONS = "positions"
+
+
 @dataclass(frozen=True)
 class ImageSequence:
     """What every dataset reader returns: frames, calibration, ground truth."""
@@ -41,6 +52,7 @@ class ImageSequence:
     ground_truth: Trajectory | None
     #: per-frame depth maps where the dataset has them (for tests; training must not use them)
     depth_paths: tuple[Path, ...] | None = None
+    ground_truth_kind: GroundTruthKind = GroundTruthKind.POSES
 
     def __len__(self) -> int:
         return len(self.image_paths)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from enum import StrEnum
+from functools import partial
 from pathlib import Path
 
 from salientvo.data.euroc import read_euroc
 from salientvo.data.folder import FOLDER_CALIBRATION, read_image_folder
 from salientvo.data.kitti import read_kitti
+from salientvo.data.oivio import is_oivio_sequence, read_oivio
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.data.tum import read_tum
@@ -19,46 +22,79 @@ class Dataset(StrEnum):
     EUROC = "euroc"
     TUM = "tum"
     KITTI = "kitti"
+    #: OIVIO: ASL layout with a husky0/ or handheld0/ platform folder, Leica positions
+    OIVIO = "oivio"
     #: plain folders: images/ (or images), calib.txt, groundtruth.txt (TUM), timestamps.txt
     FOLDER = "folder"
 
 
-def _children(root: Path, marker: Callable[[Path], bool]) -> list[Path]:
+@dataclass(frozen=True)
+class SequenceFolders:
+    folders: list[Path]
+    reader: Callable[[Path], ImageSequence]
+    #: ``root`` is itself one sequence (not a dataset root)
+    single: bool
+
+
+def _children(root: Path, marker: Callable[[Path], bool]) -> tuple[list[Path], bool]:
     if marker(root):
-        return [root]
-    return sorted(p for p in root.iterdir() if p.is_dir() and marker(p))
+        return [root], True
+    return sorted(p for p in root.iterdir() if p.is_dir() and marker(p)), False
 
 
-def find_sequences(
-    dataset: Dataset | str, root: str | Path, names: list[str] | None = None
-) -> list[ImageSequence]:
+def _kitti_folders(root: Path) -> tuple[list[Path], bool]:
+    if (root / "image_0").is_dir():
+        return [root], True
+    base = root / "sequences" if (root / "sequences").is_dir() else root
+    return sorted(p for p in base.iterdir() if (p / "image_0").is_dir()), False
+
+
+def sequence_folders(
+    dataset: Dataset | str, root: str | Path, apply_T_BS: bool = True
+) -> SequenceFolders:
+    """The sequence folders under ``root`` (or ``root`` itself) and their reader.
+
+    ``apply_T_BS`` (EuRoC): camera ground truth (True) or the body's, as DPVO scores it."""
     root = Path(root)
     if not root.is_dir():
         raise DatasetFormatError(f"{root}: dataset folder not found")
     dataset = Dataset(dataset)
     if dataset is Dataset.TARTANAIR:
-        folders, reader = find_tartanair_sequences(root), read_tartanair
-    elif dataset is Dataset.EUROC:
-        folders, reader = _children(root, lambda p: (p / "mav0").is_dir()), read_euroc
-    elif dataset is Dataset.TUM:
-        folders, reader = _children(root, lambda p: (p / "rgb.txt").is_file()), read_tum
-    elif dataset is Dataset.FOLDER:
-        folders, reader = (
-            _children(root, lambda p: (p / FOLDER_CALIBRATION).is_file()),
-            read_image_folder,
-        )
-    else:  # KITTI
-        if (root / "image_0").is_dir():
-            folders = [root]
-        else:
-            base = root / "sequences" if (root / "sequences").is_dir() else root
-            folders = sorted(p for p in base.iterdir() if (p / "image_0").is_dir())
-        reader = read_kitti
+        folders = find_tartanair_sequences(root)
+        return SequenceFolders(folders, read_tartanair, folders == [root])
+    if dataset is Dataset.KITTI:
+        folders, single = _kitti_folders(root)
+        return SequenceFolders(folders, read_kitti, single)
+    markers: dict[Dataset, tuple[Callable[[Path], bool], Callable[[Path], ImageSequence]]] = {
+        Dataset.EUROC: (
+            lambda p: (p / "mav0").is_dir(),
+            partial(read_euroc, apply_T_BS=apply_T_BS),
+        ),
+        Dataset.TUM: (lambda p: (p / "rgb.txt").is_file(), read_tum),
+        Dataset.OIVIO: (is_oivio_sequence, read_oivio),
+        Dataset.FOLDER: (lambda p: (p / FOLDER_CALIBRATION).is_file(), read_image_folder),
+    }
+    marker, reader = markers[dataset]
+    folders, single = _children(root, marker)
+    return SequenceFolders(folders, reader, single)
+
+
+def find_sequences(
+    dataset: Dataset | str,
+    root: str | Path,
+    names: list[str] | tuple[str, ...] | None = None,
+    apply_T_BS: bool = True,
+) -> list[ImageSequence]:
+    """Read the sequences of ``root`` (those named ``names``, in that order, if given)."""
+    dataset = Dataset(dataset)
+    found = sequence_folders(dataset, root, apply_T_BS)
+    folders = found.folders
     if names:
-        folders = [f for f in folders if f.name in names]
-        missing = sorted(set(names) - {f.name for f in folders})
+        by_name = {f.name: f for f in folders}
+        missing = [n for n in names if n not in by_name]
         if missing:
             raise DatasetFormatError(f"{root}: no {dataset} sequence named {', '.join(missing)}")
+        folders = [by_name[n] for n in names]
     if not folders:
         raise DatasetFormatError(f"{root}: no {dataset} sequences found")
-    return [reader(f) for f in folders]
+    return [found.reader(f) for f in folders]
