@@ -1,8 +1,16 @@
-"""``salientvo eval``: run the odometry over a benchmark's sequences and score it.
+"""``salientvo eval``: run the odometry (or a baseline) over a benchmark's sequences and
+score it.
 
 Two phases: runs (one TUM trajectory per sequence and trial, resumable: finished runs are
 not redone) and scoring (reads only the results folder; ``salientvo score RESULTS``
 re-scores it). Writes results.json, results.md, results.csv and one plot per sequence.
+
+``--split paper`` applies the paper's protocol for the dataset (sequences, stride,
+resizing, NMS radius, removal window; see ``salientvo.eval.splits``). With a dataset
+root, the split's sequences are run (all must be there, unless ``--sequences`` names a
+subset); with one sequence folder as ``--root`` (names not the paper's), that sequence
+is run with the split's settings. ``--method constant-pose`` scores a trivial baseline
+(every frame at the identity) with the same code.
 """
 
 from __future__ import annotations
@@ -11,11 +19,21 @@ import argparse
 import sys
 from pathlib import Path
 
-from salientvo.data.sequence import DatasetFormatError
-from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
-from salientvo.eval.datasets import Dataset, find_sequences
+from salientvo.data.sequence import DatasetFormatError, ImageSequence
+from salientvo.eval.benchmark import EvalConfig, Method, RunRecord, run_benchmark, score_results
+from salientvo.eval.datasets import Dataset, find_sequences, sequence_folders
+from salientvo.eval.splits import SPLITS, DatasetProtocol, SplitError, protocol
 from salientvo.vo.config import PRESETS
 from salientvo.vo.factory import RANDOM_WEIGHTS_WARNING
+
+PROG = "salientvo eval"
+DEFAULT_PRESET = "cpu"
+#: the preset of a split's runs unless --preset says otherwise
+SPLIT_PRESET = "paper"
+
+
+class UsageError(ValueError):
+    """Bad arguments; the message says which."""
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -25,50 +43,124 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--sequences", default=None, help="comma-separated sequence names (default: all)"
     )
+    p.add_argument(
+        "--split", choices=sorted(SPLITS), default=None, help="a protocol: 'paper' (§IV)"
+    )
+    p.add_argument(
+        "--method",
+        choices=[m.value for m in Method],
+        default=Method.ODOMETRY.value,
+        help="the odometry, or the constant-pose baseline (every frame at the identity)",
+    )
     p.add_argument("--trials", type=int, default=1)
-    p.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=None,
+        help=f"odometry preset (default {DEFAULT_PRESET}; {SPLIT_PRESET} with --split)",
+    )
     p.add_argument("--weights", type=Path, default=None)
-    p.add_argument("--stride", type=int, default=1)
+    p.add_argument(
+        "--stride",
+        type=int,
+        default=None,
+        help="track every N-th frame (default 1, or the split's)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", required=True, type=Path, help="results folder")
     p.set_defaults(handler=main)
 
 
-def main(args: argparse.Namespace) -> int:
-    if args.trials < 1 or args.stride < 1:
-        print("salientvo eval: error: --trials and --stride must be positive", file=sys.stderr)
-        return 2
-    names = [n.strip() for n in args.sequences.split(",")] if args.sequences else None
-    try:
-        sequences = find_sequences(args.dataset, args.root, names)
-    except DatasetFormatError as exc:
-        print(f"salientvo eval: error: {exc}", file=sys.stderr)
-        return 2
-    if args.weights is None:
-        print(RANDOM_WEIGHTS_WARNING, file=sys.stderr)
-    config = EvalConfig(
-        preset=args.preset,
-        weights=str(args.weights) if args.weights else None,
-        trials=args.trials,
-        stride=args.stride,
-        seed=args.seed,
-        device=args.device,
+def _names(args: argparse.Namespace) -> list[str] | None:
+    return [n.strip() for n in args.sequences.split(",") if n.strip()] if args.sequences else None
+
+
+def _stride(args: argparse.Namespace, split: DatasetProtocol | None) -> int:
+    if split is None:
+        return args.stride if args.stride is not None else 1
+    if args.stride is not None and args.stride != split.stride:
+        raise UsageError(
+            f"--stride {args.stride} conflicts with --split {args.split} "
+            f"({split.dataset} uses stride {split.stride}); leave --stride out"
+        )
+    return split.stride
+
+
+def _sequences(args: argparse.Namespace, split: DatasetProtocol | None) -> list[ImageSequence]:
+    names = _names(args)
+    if split is None:
+        return find_sequences(args.dataset, args.root, names)
+    single = sequence_folders(args.dataset, args.root).single
+    if single:
+        print(
+            f"{args.root}: one sequence folder: run with the {args.split} split's "
+            f"{split.dataset} settings (its sequence list is for dataset roots)"
+        )
+    elif names is None:
+        names = list(split.sequences)
+        try:
+            return find_sequences(args.dataset, args.root, names, split.camera_ground_truth)
+        except DatasetFormatError as exc:
+            raise DatasetFormatError(
+                f"{exc} (the {args.split} split runs all {len(names)} {split.dataset} "
+                "sequences; pass --sequences to run a subset)"
+            ) from None
+    return find_sequences(args.dataset, args.root, names, split.camera_ground_truth)
+
+
+def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> EvalConfig:
+    """The evaluation settings the arguments and the split resolve to."""
+    if args.trials < 1 or (args.stride is not None and args.stride < 1):
+        raise UsageError("--trials and --stride must be positive")
+    preset = args.preset or (SPLIT_PRESET if split is not None else DEFAULT_PRESET)
+    common = {
+        "preset": preset,
+        "weights": str(args.weights) if args.weights else None,
+        "trials": args.trials,
+        "stride": _stride(args, split),
+        "seed": args.seed,
+        "device": args.device,
+        "method": args.method,
+        "dataset": args.dataset,
+    }
+    if split is None:
+        return EvalConfig(**common)
+    return EvalConfig(
+        **common,
+        max_diff=split.max_diff_s,
+        split=args.split,
+        resize=split.frames.size,
+        crop=split.frames.crop,
+        nms_radius=split.nms_radius,
+        removal_window=split.removal_window,
+        camera_ground_truth=split.camera_ground_truth,
     )
 
-    def report(name: str, trial: int, record) -> None:
-        if record is None:
-            print(f"{name} trial {trial}: already done")
-        else:
-            rate = record.frames / max(record.seconds, 1e-9)
-            print(f"{name} trial {trial}: {record.status}, {record.frames} frames ({rate:.1f}/s)")
 
+def _report(name: str, trial: int, record: RunRecord | None) -> None:
+    if record is None:
+        print(f"{name} trial {trial}: already done")
+    else:
+        rate = record.frames / max(record.seconds, 1e-9)
+        print(f"{name} trial {trial}: {record.status}, {record.frames} frames ({rate:.1f}/s)")
+
+
+def main(args: argparse.Namespace) -> int:
     try:
-        run_benchmark(sequences, config, args.out, on_run=report)
-    except (FileExistsError, ValueError) as exc:
-        print(f"salientvo eval: error: {exc}", file=sys.stderr)
+        split = protocol(args.split, args.dataset) if args.split else None
+        config = build_config(args, split)
+        sequences = _sequences(args, split)
+    except (UsageError, SplitError, DatasetFormatError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
-    frames = {s.name: len(s) for s in sequences}
-    score_results(args.out, frames)
+    if config.method == Method.ODOMETRY and args.weights is None:
+        print(RANDOM_WEIGHTS_WARNING, file=sys.stderr)
+    try:
+        run_benchmark(sequences, config, args.out, on_run=_report)
+    except (FileExistsError, ValueError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    score_results(args.out, {s.name: len(s) for s in sequences})
     print((args.out / "results.md").read_text())
     return 0
