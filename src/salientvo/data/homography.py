@@ -310,8 +310,12 @@ class HomographyDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> HomographySample:
         if not 0 <= index < self.length:
             raise IndexError(index)
+        return self.sample(index, index % len(self.paths))
+
+    def sample(self, index: int, photo: int) -> HomographySample:
+        """Sample ``index`` (its seed) built on photo number ``photo``."""
         rng = np.random.default_rng([self.seed, index])
-        path = self.paths[index % len(self.paths)]
+        path = self.paths[photo]
         photo = read_rgb(path)
         occluders = []
         if self.config.max_occluders > 0 and len(self.paths) > 1:

@@ -63,6 +63,27 @@ def umeyama(source: torch.Tensor, target: torch.Tensor, with_scale: bool = True)
     return Sim3.from_parts(t, matrix_to_quat(R), s)
 
 
+def umeyama_scale(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The scale of the least-squares similarity mapping ``source`` onto ``target`` (N, 3).
+
+    Unlike :func:`umeyama` this only needs the source positions to be spread (collinear
+    positions, e.g. a camera driving straight, determine the scale but not the rotation).
+    Not differentiable: the result is detached.
+    """
+    _check_positions(source, target)
+    x = source.detach().to(torch.float64)
+    y = target.detach().to(torch.float64)
+    xc, yc = x - x.mean(0), y - y.mean(0)
+    var_x = (xc * xc).sum() / x.shape[0]
+    if x.shape[0] < 2 or float(var_x) <= torch.finfo(torch.float64).eps:
+        raise AlignmentError("source positions are coincident: the scale is undetermined")
+    U, D, Vh = torch.linalg.svd(yc.T @ xc / x.shape[0])
+    S = torch.ones(3, dtype=torch.float64)
+    if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0:
+        S[2] = -1.0
+    return (D * S).sum() / var_x
+
+
 def align_positions(source: torch.Tensor, target: torch.Tensor, mode: Alignment | str) -> Sim3:
     """The transform of the requested ``mode`` that best maps ``source`` onto ``target``."""
     mode = Alignment(mode)

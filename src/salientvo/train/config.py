@@ -1,0 +1,268 @@
+"""Training recipes: each stage's settings as frozen dataclasses.
+
+A recipe holds the network architecture and the settings of the three stages of the paper
+(§III-B, §III-D, §III-E, §IV-A): homography pre-training (a feature sub-stage, then a flow
+sub-stage), pose-only training and salient patch refining. ``paper`` has the paper's
+numbers (and what it inherits from DPVO); ``small`` and ``micro`` are derived from it with
+:func:`dataclasses.replace` (never copied), for 2 CPU cores and for tests.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+
+from salientvo.data.homography import HomographyConfig
+from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
+from salientvo.optim.ba import TRAINING_BA_CONFIG, BAConfig
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """AdamW with a one-cycle schedule (DPVO's: 1 % warm-up, linear anneal), clipped."""
+
+    steps: int
+    lr: float
+    batch_size: int = 1
+    weight_decay: float = 1e-6
+    warmup_fraction: float = 0.01
+    grad_clip_norm: float = 10.0
+    #: a checkpoint (model, optimizer, scheduler, state) every this many steps
+    checkpoint_every: int = 500
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.batch_size < 1 or self.lr <= 0:
+            raise ValueError("steps, batch_size and lr must be positive")
+        if not 0 < self.warmup_fraction < 1:
+            raise ValueError("warmup_fraction must be in (0, 1)")
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Photometric augmentation of training clips (DPVO's colour jitter and greyscale)."""
+
+    brightness: float = 0.25
+    contrast: float = 0.25
+    saturation: float = 0.25
+    hue_deg: float = 7.0
+    grayscale_probability: float = 0.1
+
+
+@dataclass(frozen=True)
+class HomographyStageConfig:
+    """Homography pre-training (paper §III-B): one sub-stage (feature or flow).
+
+    Unroll of one sample of ``homography.frames`` frames: every frame selects
+    ``num_salient`` salient + ``num_random`` random patches; edges join each patch to every
+    other frame (all ordered pairs i ≠ j). The patch starts at its true position in the
+    target frame plus a random displacement, uniform in ±``max_displacement`` feature
+    pixels per axis (inside the coarse correlation level's reach of ±corr_radius·4), and
+    moves by the predicted δ in each of ``iterations`` updates (no BA: there is no 3D).
+    """
+
+    optim: OptimConfig
+    #: "feature": L_F only, trains the matching encoder; "flow": eq. 8, trains everything
+    sub_stage: str = "feature"
+    homography: HomographyConfig = field(default_factory=HomographyConfig)
+    num_salient: int = 96
+    num_random: int = 32
+    nms_radius: int = 4
+    iterations: int = 8
+    max_displacement: float = 4.0
+    #: γ of the feature loss (logits are γ · cosine similarity)
+    temperature: float = 10.0
+    weight_salient: float = 1.0
+    weight_random: float = 0.2
+    weight_flow: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.sub_stage not in ("feature", "flow"):
+            raise ValueError(f"sub_stage must be 'feature' or 'flow', got {self.sub_stage!r}")
+
+
+@dataclass(frozen=True)
+class ScaleSwitchConfig:
+    """When the pose loss switches from translation normalisation to Umeyama scale.
+
+    The loss is averaged over blocks of ``window`` steps; once a block's mean is less than
+    ``min_relative_decrease`` below the previous block's ("not rapidly decreasing"), or at
+    ``max_fraction`` of the stage at the latest, the Umeyama alignment takes over.
+    """
+
+    window: int = 2000
+    min_relative_decrease: float = 0.05
+    max_fraction: float = 0.5
+
+
+@dataclass(frozen=True)
+class ClipConfig:
+    """Clip selection from poses alone (no depth): "pairs within 0–8.5 average poses".
+
+    The pose distance of frames a and b is ``max(‖t_a − t_b‖ / τ, ∠(R_a, R_b) / ρ)`` with τ,
+    ρ the sequence's mean translation and rotation between consecutive frames. A clip starts
+    at a random frame; each next frame is drawn uniformly from the following frames within
+    ``max_pose_distance`` of the current one (the very next frame is always allowed).
+    """
+
+    frames: int = 15
+    max_pose_distance: float = 8.5
+    height: int = 480
+    width: int = 640
+
+
+@dataclass(frozen=True)
+class PoseStageConfig:
+    """Pose-only training (paper §III-D) and salient refining (§III-E): the odometry
+    unrolled over a clip, DPVO's schedule (8 frames, then one more per update)."""
+
+    optim: OptimConfig
+    clip: ClipConfig = field(default_factory=ClipConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    updates: int = 18
+    init_frames: int = 8
+    #: the pose loss counts from this update on (0-based; DPVO: the 3rd)
+    loss_from_update: int = 2
+    #: patches: ``num_salient`` drawn from the salient pool (eq. 11) + ``num_random`` random
+    num_salient: int = 0
+    num_random: int = 80
+    nms_radius: int = 4
+    ba: BAConfig = TRAINING_BA_CONFIG
+    scale_switch: ScaleSwitchConfig = field(default_factory=ScaleSwitchConfig)
+    #: the estimate's scale factor is clamped to this (DPVO)
+    max_scale: float = 10.0
+    #: held-out sequences and how often their ATE is measured (0: never)
+    validate_every: int = 5000
+    validation_frames: int = 60
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.init_frames <= self.clip.frames:
+            raise ValueError("need 2 <= init_frames <= clip frames")
+        if self.num_salient + self.num_random < 1:
+            raise ValueError("a clip needs patches")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    network: NetworkConfig
+    feature: HomographyStageConfig
+    flow: HomographyStageConfig
+    pose: PoseStageConfig
+    refine: PoseStageConfig
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2, sort_keys=True, default=str)
+
+
+def _paper() -> Recipe:
+    feature = HomographyStageConfig(optim=OptimConfig(steps=100_000, lr=1e-4, batch_size=16))
+    flow = replace(
+        feature, sub_stage="flow", optim=OptimConfig(steps=20_000, lr=5e-5, batch_size=4)
+    )
+    pose = PoseStageConfig(optim=OptimConfig(steps=240_000, lr=8e-5))
+    refine = replace(
+        pose,
+        optim=OptimConfig(steps=60_000, lr=2e-6),
+        clip=replace(pose.clip, max_pose_distance=8.0),
+        num_salient=60,
+        num_random=20,
+    )
+    return Recipe("paper", PAPER_NETWORK, feature, flow, pose, refine)
+
+
+PAPER_RECIPE = _paper()
+
+
+def _small() -> Recipe:
+    """The shipped CPU model: the CPU network at 320×240, shorter clips, fewer patches."""
+    p = PAPER_RECIPE
+    homography = replace(p.feature.homography, height=192, width=256, frames=4)
+    feature = replace(
+        p.feature,
+        optim=replace(p.feature.optim, steps=1500, batch_size=2, lr=3e-4, checkpoint_every=100),
+        homography=homography,
+        num_salient=48,
+        num_random=16,
+        nms_radius=1,
+    )
+    flow = replace(
+        p.flow,
+        optim=replace(p.flow.optim, steps=1000, batch_size=1, lr=2e-4, checkpoint_every=100),
+        homography=homography,
+        num_salient=48,
+        num_random=16,
+        nms_radius=1,
+        iterations=6,
+    )
+    clip = replace(p.pose.clip, frames=10, height=240, width=320)
+    pose = replace(
+        p.pose,
+        optim=replace(p.pose.optim, steps=2000, lr=2e-4, checkpoint_every=50),
+        clip=clip,
+        updates=12,
+        init_frames=6,
+        num_random=32,
+        nms_radius=1,
+        scale_switch=ScaleSwitchConfig(window=200, min_relative_decrease=0.05, max_fraction=0.5),
+        validate_every=250,
+        validation_frames=40,
+    )
+    refine = replace(
+        pose,
+        optim=replace(pose.optim, steps=500, lr=2e-5),
+        clip=replace(clip, max_pose_distance=p.refine.clip.max_pose_distance),
+        num_salient=24,
+        num_random=8,
+    )
+    return Recipe("small", CPU_NETWORK, feature, flow, pose, refine)
+
+
+SMALL_RECIPE = _small()
+
+
+def _micro() -> Recipe:
+    """Minutes per stage on a CPU: for tests and the ablation."""
+    s = SMALL_RECIPE
+    network = replace(s.network, feature_dim=32, context_dim=64, encoder_width=8)
+    homography = replace(s.feature.homography, height=96, width=128, frames=3)
+    feature = replace(
+        s.feature,
+        optim=replace(s.feature.optim, steps=40, checkpoint_every=10),
+        homography=homography,
+        num_salient=16,
+        num_random=8,
+    )
+    flow = replace(
+        s.flow,
+        optim=replace(s.flow.optim, steps=20, batch_size=2, checkpoint_every=10),
+        homography=homography,
+        num_salient=16,
+        num_random=8,
+        iterations=3,
+    )
+    clip = replace(s.pose.clip, frames=6, height=96, width=128)
+    pose = replace(
+        s.pose,
+        optim=replace(s.pose.optim, steps=20, batch_size=2, checkpoint_every=5),
+        clip=clip,
+        updates=6,
+        init_frames=4,
+        num_random=16,
+        scale_switch=ScaleSwitchConfig(window=5, min_relative_decrease=0.05, max_fraction=0.5),
+        validate_every=10,
+        validation_frames=12,
+    )
+    refine = replace(
+        pose,
+        optim=replace(pose.optim, steps=10),
+        clip=replace(clip, max_pose_distance=s.refine.clip.max_pose_distance),
+        num_salient=12,
+        num_random=4,
+    )
+    return Recipe("micro", network, feature, flow, pose, refine)
+
+
+MICRO_RECIPE = _micro()
+
+RECIPES: dict[str, Recipe] = {r.name: r for r in (PAPER_RECIPE, SMALL_RECIPE, MICRO_RECIPE)}

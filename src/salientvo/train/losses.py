@@ -1,0 +1,170 @@
+"""The training losses (paper eq. 5–8 and 10), each a plain function of tensors.
+
+* Feature loss L_F (eq. 5–6). The paper divides the correlation by Σ_mn ⟨F_mn, f⟩, which
+  is not a normalisation for signed features (the sum can be zero or negative, flipping or
+  blowing up the logits). Here features are L2-normalised, so the logits γ·cos ∈ [−γ, γ]
+  are bounded for every point, and multiplied by the temperature γ = 10. The true position
+  at 1/4 resolution is sub-pixel: its target is the bilinear soft label over the four
+  surrounding cells (weights sum to 1), so the loss is smooth in the true position.
+* Flow loss L_δ (eq. 7): the negative log-likelihood of a Gaussian whose *precision* is the
+  confidence weight Σ (the BA's weight): Σ_a w_a e_a² − log w_a per edge. For a fixed
+  error e it is minimal at w = 1/e², i.e. at min(1, 1/e²) for w ∈ (0, 1).
+* Pose loss (eq. 10): Σ_ij ‖Log(G_ij⁻¹ T_ij)‖ over ordered frame pairs, G ground truth and T
+  the estimate, whose translations are first scaled by a detached factor s (translation
+  normalisation, then Umeyama: see :class:`ScaleMode`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import torch
+import torch.nn.functional as F
+
+from salientvo.geometry.align import AlignmentError, umeyama_scale
+from salientvo.geometry.lie import SE3
+
+#: confidence weights are clamped to this before the log of the flow loss (sigmoid
+#: outputs underflow to 0 in float32)
+MIN_CONFIDENCE = 1e-6
+#: consecutive-frame translations below this (scene units) count as no motion
+MIN_STEP_LENGTH = 1e-9
+
+
+# ----------------------------------------------------------------------- feature loss
+
+
+def bilinear_soft_label(xy: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """(L, 2) sub-pixel positions (x, y) → (L, H·W) soft labels (bilinear weights)."""
+    L = xy.shape[0]
+    base = torch.floor(xy)
+    frac = xy - base
+    x0 = base[:, 0].long()
+    y0 = base[:, 1].long()
+    label = torch.zeros(L, height * width, dtype=xy.dtype, device=xy.device)
+    for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+        wx = frac[:, 0] if dx else 1 - frac[:, 0]
+        wy = frac[:, 1] if dy else 1 - frac[:, 1]
+        x, y = x0 + dx, y0 + dy
+        inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+        index = (y.clamp(0, height - 1) * width + x.clamp(0, width - 1))[:, None]
+        label.scatter_add_(1, index, (wx * wy * inside)[:, None])
+    return label / label.sum(1, keepdim=True).clamp_min(torch.finfo(xy.dtype).tiny)
+
+
+def feature_loss(
+    point_features: torch.Tensor,
+    target_map: torch.Tensor,
+    target_xy: torch.Tensor,
+    mask: torch.Tensor,
+    temperature: float,
+) -> torch.Tensor:
+    """Per-point cross-entropy (L,) of eq. 6, zero where ``mask`` is False.
+
+    Args:
+        point_features: (L, C) features of the points in their own frame.
+        target_map: (C, H, W) matching features of the other frame.
+        target_xy: (L, 2) true positions there (feature pixels, x, y).
+        mask: (L,) the O of eq. 6 (inside both images and not occluded).
+    """
+    C, H, W = target_map.shape
+    f = F.normalize(point_features, dim=1)
+    m = F.normalize(target_map.reshape(C, H * W), dim=0)
+    log_p = torch.log_softmax(temperature * (f @ m), dim=1)  # (L, HW)
+    inside = (
+        (target_xy[:, 0] >= 0)
+        & (target_xy[:, 0] <= W - 1)
+        & (target_xy[:, 1] >= 0)
+        & (target_xy[:, 1] <= H - 1)
+    )
+    valid = mask & inside
+    xy = torch.where(valid[:, None], target_xy, torch.zeros_like(target_xy))
+    label = bilinear_soft_label(xy.to(log_p.dtype), H, W)
+    return -(label * log_p).sum(1) * valid.to(log_p.dtype)
+
+
+def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``values`` over ``mask`` (0 when the mask is empty, still differentiable)."""
+    m = mask.to(values.dtype)
+    return (values * m).sum() / m.sum().clamp_min(1.0)
+
+
+# -------------------------------------------------------------------------- flow loss
+
+
+def flow_nll(delta_true: torch.Tensor, delta: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """Per-edge negative log-likelihood (E,) of eq. 7 with the weights (E, 2) as precisions."""
+    w = weight.clamp_min(MIN_CONFIDENCE)
+    e = delta_true - delta
+    return (w * e * e - torch.log(w)).sum(-1)
+
+
+# -------------------------------------------------------------------------- pose loss
+
+
+class ScaleMode(StrEnum):
+    #: s = mean consecutive ground-truth translation / the estimate's (paper: "translation
+    #: normalisation", used at first)
+    NORMALISED = "normalised"
+    #: s = the Umeyama similarity scale of the estimated onto the true positions
+    UMEYAMA = "umeyama"
+
+
+@dataclass(frozen=True)
+class PoseLoss:
+    loss: torch.Tensor  # mean over pairs of ‖Log(G_ij⁻¹ T_ij)‖
+    translation: torch.Tensor  # mean ‖ρ‖ (ground-truth units), detached
+    rotation_deg: torch.Tensor  # mean ‖φ‖ in degrees, detached
+    scale: float
+
+
+def _mean_step(T: SE3) -> torch.Tensor:
+    t = T.translation.detach().to(torch.float64)
+    return (t[1:] - t[:-1]).norm(dim=-1).mean()
+
+
+def estimate_scale(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> float:
+    """The detached factor applied to the estimate's translations (clamped to max_scale)."""
+    step_est = float(_mean_step(T_est))
+    if step_est <= MIN_STEP_LENGTH:
+        return 1.0
+    if ScaleMode(mode) is ScaleMode.UMEYAMA:
+        try:
+            s = float(umeyama_scale(T_est.translation, T_true.translation))
+        except AlignmentError:
+            s = float("nan")
+        if not s > 0:  # negative, zero or NaN: fall back to the normalisation
+            s = float(_mean_step(T_true)) / step_est
+    else:
+        s = float(_mean_step(T_true)) / step_est
+    return min(s, max_scale)
+
+
+def _safe_norm(x: torch.Tensor) -> torch.Tensor:
+    """‖x‖ over the last axis with a zero (not NaN) gradient at 0."""
+    sq = (x * x).sum(-1)
+    positive = sq > 0
+    return torch.where(positive, sq.clamp_min(torch.finfo(x.dtype).tiny).sqrt(), sq * 0)
+
+
+def pose_loss(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> PoseLoss:
+    """Eq. 10 over every ordered pair i ≠ j of the n frames of (n,) camera-to-world poses."""
+    n = T_est.shape[0]
+    if T_true.shape[0] != n or n < 2:
+        raise ValueError(f"need the same n >= 2 poses, got {n} and {T_true.shape[0]}")
+    s = estimate_scale(T_est, T_true, mode, max_scale)
+    T_true = T_true.to(T_est.dtype)
+    scaled = SE3(torch.cat([T_est.translation * s, T_est.quaternion], dim=-1))
+    i, j = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
+    off = i != j
+    i, j = i[off], j[off]
+    T_ij = scaled[i].inv().compose(scaled[j])
+    G_ij = T_true[i].inv().compose(T_true[j])
+    xi = G_ij.inv().compose(T_ij).log()
+    return PoseLoss(
+        loss=_safe_norm(xi).mean(),
+        translation=xi[:, :3].detach().norm(dim=-1).mean(),
+        rotation_deg=torch.rad2deg(xi[:, 3:].detach().norm(dim=-1).mean()),
+        scale=s,
+    )

@@ -1,0 +1,195 @@
+"""Homography pre-training: the unroll of one homography sample and its loss (§III-B).
+
+One sample holds N frames of one photo under growing homographies. Every frame selects
+salient + random patches on its own matching-feature map (the paper's patch set, eq. 11).
+
+* Feature loss (eq. 5–6): the patch centres of frame 0 against frames 1 … N−1 (as the
+  paper: points of the original frame), salient and random points weighted λ_K and λ_R.
+* Flow loss (eq. 7): edges join every patch to every other frame (all ordered pairs
+  i ≠ j). An edge's patch starts at its true position in the target frame plus one
+  random displacement per edge (uniform in ±``max_displacement`` feature pixels per axis)
+  and moves rigidly by the predicted δ in each of the K update iterations (coordinates
+  detached between iterations, the hidden state carried, as DPVO). At iteration k the true
+  correction is the true centre minus the current one; L_δ is averaged over iterations and
+  over the edges whose centre is visible (the mask O) in both frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from salientvo.data.homography import HomographySample, apply_homography
+from salientvo.geometry.reprojection import patch_offsets
+from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
+from salientvo.nn.encoder import normalise_images
+from salientvo.nn.network import SalientVONet
+from salientvo.nn.salient import SalientConfig, select_mixed
+from salientvo.train.config import HomographyStageConfig
+from salientvo.train.losses import feature_loss, flow_nll, masked_mean
+from salientvo.vo.predictor import feature_to_image, image_to_feature
+
+PIXEL_MAX = 255.0
+
+
+@dataclass(frozen=True)
+class PretrainLoss:
+    total: torch.Tensor
+    feature_salient: torch.Tensor
+    feature_random: torch.Tensor
+    flow: torch.Tensor  # 0 in the feature sub-stage
+    #: mean |true − predicted| centre error after the last iteration (feature pixels)
+    final_flow_error: float
+
+    def log(self) -> dict[str, float]:
+        return {
+            "loss": float(self.total.detach()),
+            "feature_salient": float(self.feature_salient),
+            "feature_random": float(self.feature_random),
+            "flow": float(self.flow),
+            "flow_error_px": self.final_flow_error,
+        }
+
+
+def _to_frame(sample: HomographySample, i: int, j: int, xy: torch.Tensor) -> torch.Tensor:
+    """Feature coordinates (..., 2) of frame i → their true feature coordinates in frame j."""
+    H_ji = sample.homographies[j] @ torch.linalg.inv(sample.homographies[i])
+    uv = feature_to_image(xy.reshape(-1, 2).to(torch.float64))
+    return image_to_feature(apply_homography(H_ji, uv)).to(xy.dtype).reshape(xy.shape)
+
+
+def _visible(sample: HomographySample, i: int, j: int, xy: torch.Tensor) -> torch.Tensor:
+    """The mask O of feature coordinates (K, 2) of frame i in frame j."""
+    _, mask = sample.correspondences(i, j, feature_to_image(xy))
+    return mask
+
+
+def _features_loss(
+    sample: HomographySample,
+    fmap: torch.Tensor,
+    centres: torch.Tensor,
+    salient: torch.Tensor,
+    config: HomographyStageConfig,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L_FK, L_FR): frame 0's centres against every later frame."""
+    c0 = centres[0]
+    x, y = c0[:, 0].long(), c0[:, 1].long()
+    points = fmap[0][:, y, x].T  # (L, C)
+    per_point, masks = [], []
+    for t in range(1, fmap.shape[0]):
+        true_xy = _to_frame(sample, 0, t, c0)
+        mask = _visible(sample, 0, t, c0)
+        per_point.append(feature_loss(points, fmap[t], true_xy, mask, config.temperature))
+        masks.append(mask)
+    loss, mask = torch.stack(per_point), torch.stack(masks)
+    return masked_mean(loss, mask & salient), masked_mean(loss, mask & ~salient)
+
+
+def _all_pair_edges(N: int, M: int, device: torch.device) -> tuple[torch.Tensor, ...]:
+    i, j = torch.meshgrid(torch.arange(N), torch.arange(N), indexing="ij")
+    off = i != j
+    i, j = i[off], j[off]
+    k = torch.arange(M)
+    source = i.repeat_interleave(M)
+    target = j.repeat_interleave(M)
+    patch = source * M + k.repeat(i.numel())
+    return source.to(device), target.to(device), patch.to(device)
+
+
+def _flow_loss(
+    model: SalientVONet,
+    sample: HomographySample,
+    fmap: torch.Tensor,
+    cmap: torch.Tensor,
+    centres: torch.Tensor,
+    config: HomographyStageConfig,
+    generator: torch.Generator,
+) -> tuple[torch.Tensor, float]:
+    net = model.config
+    N, M = centres.shape[:2]
+    device = fmap.device
+    frame = torch.arange(N, device=device).repeat_interleave(M)
+    flat_centres = centres.reshape(N * M, 2)
+    patches = patch_features(fmap, frame, flat_centres, net.patch_radius)
+    context = patch_features(cmap, frame, flat_centres, 0)[:, :, 0, 0]
+    pyramid = feature_pyramid(fmap, net.corr_levels)
+    source, target, patch = _all_pair_edges(N, M, device)
+    offsets = patch_offsets(net.patch_radius, flat_centres.dtype, device)
+    P = net.patch_size
+    true_coords = torch.empty(source.shape[0], P * P, 2, device=device)
+    true_centre = torch.empty(source.shape[0], 2, device=device)
+    visible = torch.empty(source.shape[0], dtype=torch.bool, device=device)
+    for i in range(N):
+        for j in range(N):
+            if i == j:
+                continue
+            sel = (source == i) & (target == j)
+            c = flat_centres[patch[sel]]
+            true_coords[sel] = _to_frame(sample, i, j, c[:, None, :] + offsets[None])
+            true_centre[sel] = _to_frame(sample, i, j, c)
+            visible[sel] = _visible(sample, i, j, c)
+    E = source.shape[0]
+    shift = (torch.rand(E, 2, generator=generator) * 2 - 1) * config.max_displacement
+    coords = (true_coords + shift.to(device)[:, None, :]).reshape(E, P, P, 2)
+    hidden = torch.zeros(E, net.context_dim, device=device)
+    centre_index = (P * P) // 2
+    losses = []
+    error = torch.zeros(())
+    for _ in range(config.iterations):
+        coords = coords.detach()
+        corr = correlate(pyramid, net.corr_levels, patches, patch, target, coords, net.corr_radius)
+        out = model.update(hidden, context[patch], corr, source, target, patch)
+        hidden = out.hidden
+        current = coords.reshape(E, P * P, 2)[:, centre_index]
+        losses.append(masked_mean(flow_nll(true_centre - current, out.delta, out.weight), visible))
+        coords = coords + out.delta[:, None, None, :]
+        error = (true_centre - (current + out.delta)).detach().norm(dim=-1)
+    return torch.stack(losses).mean(), float(masked_mean(error, visible))
+
+
+def pretrain_loss(
+    model: SalientVONet,
+    sample: HomographySample,
+    config: HomographyStageConfig,
+    generator: torch.Generator,
+) -> PretrainLoss:
+    """The loss of one sample: L_F (feature sub-stage) or eq. 8 (flow sub-stage)."""
+    device = next(model.parameters()).device
+    images = sample.images.to(device) * PIXEL_MAX
+    flow_stage = config.sub_stage == "flow"
+    fmap = model.fnet(normalise_images(images))
+    selection = select_mixed(
+        fmap.detach(),
+        config.num_salient,
+        config.num_random,
+        generator,
+        SalientConfig(
+            num_patches=max(config.num_salient, 1),
+            nms_radius=config.nms_radius,
+            border=model.config.patch_radius,
+        ),
+    )
+    centres = selection.coords  # (N, M, 2)
+    M = centres.shape[1]
+    salient = torch.arange(M, device=device) < int(selection.num_salient[0])
+    salient = salient[None].expand(fmap.shape[0] - 1, M)
+    l_fk, l_fr = _features_loss(sample, fmap, centres, salient, config)
+    total = config.weight_salient * l_fk + config.weight_random * l_fr
+    flow = torch.zeros((), device=device)
+    error = float("nan")
+    if flow_stage:
+        cmap = model.inet(normalise_images(images))
+        flow, error = _flow_loss(model, sample, fmap, cmap, centres, config, generator)
+        total = total + config.weight_flow * flow
+    return PretrainLoss(total, l_fk.detach(), l_fr.detach(), flow.detach(), error)
+
+
+def trained_parameters(
+    model: SalientVONet, config: HomographyStageConfig
+) -> list[torch.nn.Parameter]:
+    """Feature sub-stage: the matching encoder only (L_F depends on nothing else); flow
+    sub-stage: every parameter."""
+    if config.sub_stage == "feature":
+        return list(model.fnet.parameters())
+    return list(model.parameters())

@@ -1,0 +1,308 @@
+"""The three training stages as tasks of the one loop, and their run folders.
+
+``run_pretrain`` runs the feature sub-stage (``RUN/feature``), then the flow sub-stage
+(``RUN/flow``, starting from the feature sub-stage's weights); ``run_pose`` and
+``run_refine`` run the odometry unroll on sequences with poses. Every run folder gets
+``config.json`` (the resolved recipe and stage settings) and ``manifest.json`` (every photo
+or sequence the stage may read, and the held-out validation sequences).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from salientvo.data.homography import HomographyDataset
+from salientvo.data.sequence import DatasetFormatError, ImageSequence
+from salientvo.geometry.metrics import absolute_trajectory_error
+from salientvo.geometry.trajectory import Trajectory, atomic_write_text
+from salientvo.nn.network import SalientVONet, load_weights, random_network
+from salientvo.train.clips import (
+    load_clip,
+    pose_distance_matrix,
+    read_training_sequences,
+    resize_with_intrinsics,
+    sample_clip_frames,
+)
+from salientvo.train.config import HomographyStageConfig, PoseStageConfig, Recipe
+from salientvo.train.distributed import DistInfo
+from salientvo.train.loop import RunResult, SampleLoss, TrainingError, train
+from salientvo.train.losses import ScaleMode
+from salientvo.train.pretrain import pretrain_loss, trained_parameters
+from salientvo.train.unroll import pose_unroll_loss
+from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.odometry import VisualOdometry
+from salientvo.vo.predictor import NetworkPredictor
+
+MANIFEST_FILE = "manifest.json"
+CONFIG_FILE = "config.json"
+Progress = Callable[[int, int, dict[str, float]], None]
+
+
+# ------------------------------------------------------------------------ pre-training
+
+
+class PretrainTask:
+    def __init__(
+        self, model: SalientVONet, config: HomographyStageConfig, photos: str | os.PathLike[str]
+    ) -> None:
+        self.model = model
+        self.config = config
+        self.dataset = HomographyDataset(photos, config.homography, seed=config.optim.seed)
+
+    def parameters(self) -> list[torch.nn.Parameter]:
+        return trained_parameters(self.model, self.config)
+
+    def sample_loss(self, step: int, sample: int, generator: torch.Generator) -> SampleLoss:
+        index = step * self.config.optim.batch_size + sample
+        n = len(self.dataset.paths)
+        order = np.random.default_rng([self.config.optim.seed, index // n]).permutation(n)
+        out = pretrain_loss(
+            self.model, self.dataset.sample(index, int(order[index % n])), self.config, generator
+        )
+        return SampleLoss(out.total, out.log())
+
+    def after_step(self, step: int, metrics: dict[str, float]) -> dict[str, float]:
+        return {}
+
+    def state(self) -> dict[str, Any]:
+        return {}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        pass
+
+    def manifest(self) -> dict[str, Any]:
+        return {"photos": [str(p) for p in self.dataset.paths]}
+
+
+# ------------------------------------------------------------------------ pose training
+
+
+@dataclass
+class ScaleSchedule:
+    """Translation normalisation first, then Umeyama (see ScaleSwitchConfig)."""
+
+    mode: ScaleMode = ScaleMode.NORMALISED
+    block_sum: float = 0.0
+    block_count: int = 0
+    block_means: list[float] = field(default_factory=list)
+    switched_at: int | None = None
+
+    def update(self, step: int, loss: float, config: PoseStageConfig) -> None:
+        if self.mode is ScaleMode.UMEYAMA:
+            return
+        switch = config.scale_switch
+        if math.isfinite(loss):
+            self.block_sum += loss
+            self.block_count += 1
+        if self.block_count >= switch.window:
+            self.block_means.append(self.block_sum / self.block_count)
+            self.block_sum, self.block_count = 0.0, 0
+            if len(self.block_means) >= 2:
+                before, now = self.block_means[-2], self.block_means[-1]
+                if before - now < switch.min_relative_decrease * before:
+                    self._switch(step)
+        if (
+            self.mode is ScaleMode.NORMALISED
+            and step + 1 >= switch.max_fraction * config.optim.steps
+        ):
+            self._switch(step)
+
+    def _switch(self, step: int) -> None:
+        self.mode = ScaleMode.UMEYAMA
+        self.switched_at = step + 1
+
+
+def _sequence_ate(model: SalientVONet, seq: ImageSequence, config: PoseStageConfig) -> float:
+    count = min(len(seq), config.validation_frames)
+    predictor = NetworkPredictor(
+        model, CPU_PRESET.patches_per_frame, salient=True, nms_radius=CPU_PRESET.nms_radius
+    )
+    vo = VisualOdometry(predictor, CPU_PRESET)
+    try:
+        for i in range(count):
+            rgb, K = resize_with_intrinsics(
+                seq.image(i), seq.calibration.intrinsics, config.clip.height, config.clip.width
+            )
+            image = torch.from_numpy(rgb).permute(2, 0, 1).contiguous()
+            vo.track(image, float(i), torch.tensor(K))
+        estimate = vo.finish()
+    except (ValueError, RuntimeError):
+        return math.nan
+    if seq.ground_truth is None:
+        raise DatasetFormatError(f"validation sequence {seq.name} has no poses")
+    reference = Trajectory(
+        torch.arange(count, dtype=torch.float64), seq.ground_truth.T_world_cam[:count]
+    )
+    return absolute_trajectory_error(reference, estimate).translation.rmse
+
+
+def validation_ate(
+    model: SalientVONet, sequences: list[ImageSequence], config: PoseStageConfig
+) -> float:
+    """Mean ATE (Sim3) of the odometry (CPU preset, salient patches) over the first
+    ``validation_frames`` frames of each held-out sequence, at the clip resolution."""
+    errors = []
+    was_training = model.training
+    try:
+        for seq in sequences:
+            errors.append(_sequence_ate(model, seq, config))
+    finally:
+        model.train(was_training)
+    return float(np.mean(errors)) if errors else math.nan
+
+
+class PoseTask:
+    def __init__(
+        self,
+        model: SalientVONet,
+        config: PoseStageConfig,
+        sequences: list[ImageSequence],
+        validation: list[ImageSequence],
+        info: DistInfo,
+    ) -> None:
+        self.model = model
+        self.config = config
+        usable = [s for s in sequences if len(s) >= config.clip.frames]
+        if not usable:
+            raise DatasetFormatError(
+                f"no training sequence has the {config.clip.frames} frames a clip needs"
+            )
+        self.sequences = usable
+        self.validation = validation
+        self.distances = [pose_distance_matrix(s.ground_truth.T_world_cam) for s in usable]
+        self.schedule = ScaleSchedule()
+        self.info = info
+
+    def parameters(self) -> list[torch.nn.Parameter]:
+        return list(self.model.parameters())
+
+    def sample_loss(self, step: int, sample: int, generator: torch.Generator) -> SampleLoss:
+        rng = np.random.default_rng([self.config.optim.seed, step, sample])
+        k = int(rng.integers(len(self.sequences)))
+        frames = sample_clip_frames(self.distances[k], self.config.clip, rng)
+        clip = load_clip(self.sequences[k], frames, self.config.clip, self.config.augment, rng)
+        out = pose_unroll_loss(self.model, clip, self.config, self.schedule.mode, generator)
+        return SampleLoss(out.total, out.log())
+
+    def after_step(self, step: int, metrics: dict[str, float]) -> dict[str, float]:
+        self.schedule.update(step, metrics["loss"], self.config)
+        extra = {"umeyama_scale": float(self.schedule.mode is ScaleMode.UMEYAMA)}
+        every = self.config.validate_every
+        last = step + 1 == self.config.optim.steps
+        due = every > 0 and ((step + 1) % every == 0 or last)
+        if self.validation and due and self.info.is_main:
+            extra["val_ate"] = validation_ate(self.model, self.validation, self.config)
+        return extra
+
+    def state(self) -> dict[str, Any]:
+        s = asdict(self.schedule)
+        s["mode"] = str(self.schedule.mode)
+        return s
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.schedule = ScaleSchedule(**{**state, "mode": ScaleMode(state["mode"])})
+
+    def manifest(self) -> dict[str, Any]:
+        def describe(seqs: list[ImageSequence]) -> list[dict[str, Any]]:
+            return [
+                {"name": s.name, "folder": str(s.image_paths[0].parent.parent), "frames": len(s)}
+                for s in seqs
+            ]
+
+        return {"sequences": describe(self.sequences), "validation": describe(self.validation)}
+
+
+# --------------------------------------------------------------------------- running
+
+
+def _initial_model(recipe: Recipe, init: str | os.PathLike[str] | None, seed: int) -> SalientVONet:
+    if init is None:
+        return random_network(recipe.network, seed=seed)
+    model = load_weights(init)
+    if model.config != recipe.network:
+        raise TrainingError(
+            f"{init}: its architecture ({model.config}) is not the '{recipe.name}' recipe's "
+            f"({recipe.network})"
+        )
+    return model
+
+
+def _write_run_files(run_dir: Path, recipe: Recipe, stage: str, settings: Any, task) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = {"recipe": recipe.name, "stage": stage, "network": asdict(recipe.network)}
+    config["settings"] = json.loads(json.dumps(asdict(settings), default=str))
+    atomic_write_text(run_dir / CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True))
+    atomic_write_text(run_dir / MANIFEST_FILE, json.dumps(task.manifest(), indent=2))
+
+
+def run_pretrain(
+    recipe: Recipe,
+    photos: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    init: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    info: DistInfo | None = None,
+    progress: Progress | None = None,
+    device: torch.device | str = "cpu",
+) -> RunResult:
+    """Feature pre-training, then flow pre-training from its weights (``out``/feature,
+    ``out``/flow); the flow sub-stage's weights are the stage's result."""
+    info = info or DistInfo()
+    out = Path(out)
+    result = None
+    weights = init
+    for name, stage in (("feature", recipe.feature), ("flow", recipe.flow)):
+        run_dir = out / name
+        finished = (run_dir / "weights.safetensors").is_file() and resume
+        if finished:
+            weights = run_dir / "weights.safetensors"
+            continue
+        model = _initial_model(recipe, weights, stage.optim.seed).to(device)
+        task = PretrainTask(model, stage, photos)
+        if info.is_main:
+            _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task)
+        can_resume = resume and (run_dir / "checkpoint").is_dir()
+        result = train(task, stage.optim, run_dir, can_resume, info, progress)
+        weights = result.weights
+    if result is None:  # both sub-stages were already finished
+        return RunResult(Path(weights), recipe.flow.optim.steps, 0, 0.0)
+    return result
+
+
+def run_pose_stage(
+    recipe: Recipe,
+    stage: str,
+    data: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    init: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    validation: str | os.PathLike[str] | None = None,
+    info: DistInfo | None = None,
+    progress: Progress | None = None,
+    device: torch.device | str = "cpu",
+    stop_after: int | None = None,
+) -> RunResult:
+    """Pose-only training (``stage="pose"``) or salient refining (``"refine"``)."""
+    info = info or DistInfo()
+    settings = recipe.pose if stage == "pose" else recipe.refine
+    sequences = read_training_sequences(data)
+    held_out = read_training_sequences(validation) if validation is not None else []
+    train_names = {s.image_paths[0].resolve() for s in sequences}
+    if any(s.image_paths[0].resolve() in train_names for s in held_out):
+        raise TrainingError("a validation sequence is also a training sequence")
+    model = _initial_model(recipe, init, settings.optim.seed).to(device)
+    task = PoseTask(model, settings, sequences, held_out, info)
+    run_dir = Path(out)
+    if info.is_main:
+        _write_run_files(run_dir, recipe, stage, settings, task)
+    can_resume = resume and (run_dir / "checkpoint").is_dir()
+    return train(task, settings.optim, run_dir, can_resume, info, progress, stop_after)

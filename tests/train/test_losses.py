@@ -1,0 +1,149 @@
+"""The training losses on cases with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from salientvo.geometry.align import AlignmentError, umeyama_scale
+from salientvo.geometry.lie import SE3
+from salientvo.train.losses import (
+    ScaleMode,
+    bilinear_soft_label,
+    feature_loss,
+    flow_nll,
+    pose_loss,
+)
+
+
+def _map_with_peak(C: int, H: int, W: int, xy: tuple[int, int], seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    fmap = torch.randn(C, H, W, generator=g)
+    return fmap, fmap[:, xy[1], xy[0]].clone()
+
+
+def test_soft_label_is_bilinear_and_sums_to_one() -> None:
+    label = bilinear_soft_label(torch.tensor([[2.0, 1.0], [2.25, 1.5]]), height=4, width=5)
+    assert torch.allclose(label.sum(1), torch.ones(2))
+    assert label[0, 1 * 5 + 2] == 1.0
+    expected = {1 * 5 + 2: 0.375, 1 * 5 + 3: 0.125, 2 * 5 + 2: 0.375, 2 * 5 + 3: 0.125}
+    for index, value in expected.items():
+        assert label[1, index].item() == pytest.approx(value)
+
+
+def test_feature_loss_is_lowest_when_the_correlation_peaks_at_the_truth() -> None:
+    fmap, f = _map_with_peak(16, 8, 10, (4, 3))
+    losses = []
+    for x in range(10):
+        for y in range(8):
+            xy = torch.tensor([[float(x), float(y)]])
+            losses.append(
+                (feature_loss(f[None], fmap, xy, torch.tensor([True]), 10.0).item(), (x, y))
+            )
+    assert min(losses)[1] == (4, 3)
+    # A peakier (larger γ) correlation gives a lower loss at the truth.
+    xy = torch.tensor([[4.0, 3.0]])
+    mask = torch.tensor([True])
+    assert feature_loss(f[None], fmap, xy, mask, 20.0) < feature_loss(f[None], fmap, xy, mask, 5.0)
+
+
+def test_feature_loss_ignores_masked_and_outside_points() -> None:
+    fmap, f = _map_with_peak(16, 8, 10, (4, 3))
+    points = torch.stack([f, -f])
+    xy = torch.tensor([[4.0, 3.0], [4.0, 3.0]])
+    loss = feature_loss(points, fmap, xy, torch.tensor([True, False]), 10.0)
+    assert loss[1] == 0 and loss[0] > 0
+    outside = feature_loss(
+        points,
+        fmap,
+        torch.tensor([[-3.0, 3.0], [4.0, 30.0]]),
+        torch.ones(2, dtype=torch.bool),
+        10.0,
+    )
+    assert torch.equal(outside, torch.zeros(2))
+    # No gradient flows from masked points.
+    p = points.clone().requires_grad_(True)
+    feature_loss(p, fmap, xy, torch.tensor([True, False]), 10.0).sum().backward()
+    assert torch.equal(p.grad[1], torch.zeros(16)) and p.grad[0].abs().sum() > 0
+
+
+@pytest.mark.parametrize("error", [0.25, 1.0, 2.0, 5.0])
+def test_flow_nll_is_minimised_at_the_inverse_squared_error(error: float) -> None:
+    """For a fixed error e the optimal confidence is min(1, 1/e²) (a precision, not a
+    variance: torch's GaussianNLLLoss would give e²)."""
+    logit = torch.zeros(1, 2, requires_grad=True)
+    optimiser = torch.optim.Adam([logit], lr=0.05)
+    delta_true = torch.tensor([[error, -error]])
+    delta = torch.zeros(1, 2)
+    for _ in range(3000):
+        optimiser.zero_grad()
+        flow_nll(delta_true, delta, torch.sigmoid(logit)).sum().backward()
+        optimiser.step()
+    best = min(1.0, 1.0 / error**2)
+    assert torch.sigmoid(logit).detach() == pytest.approx(torch.full((1, 2), best), abs=0.02)
+    # Scanning the weight confirms it; an MSE on δ would not depend on the weight at all.
+    w = torch.linspace(0.001, 0.999, 999)[:, None].expand(-1, 2)
+    scan = flow_nll(delta_true.expand(999, 2), delta.expand(999, 2), w)
+    assert float(w[scan.argmin(), 0]) == pytest.approx(best, abs=0.002)
+
+
+def test_flow_nll_rewards_the_right_correction() -> None:
+    weight = torch.full((1, 2), 0.5)
+    right = flow_nll(torch.tensor([[1.0, 2.0]]), torch.tensor([[1.0, 2.0]]), weight)
+    wrong = flow_nll(torch.tensor([[1.0, 2.0]]), torch.tensor([[0.0, 0.0]]), weight)
+    assert right.item() == pytest.approx(2 * -math.log(0.5)) and wrong > right
+
+
+def _trajectory(n: int = 8, seed: int = 0) -> SE3:
+    g = torch.Generator().manual_seed(seed)
+    xi = torch.randn(n, 6, generator=g, dtype=torch.float64) * torch.tensor(
+        [0.5, 0.5, 0.5, 0.1, 0.1, 0.1], dtype=torch.float64
+    )
+    return SE3.exp(xi)
+
+
+@pytest.mark.parametrize("mode", list(ScaleMode))
+def test_pose_loss_is_zero_for_the_true_trajectory(mode: ScaleMode) -> None:
+    T = _trajectory()
+    out = pose_loss(T, T, mode, max_scale=10.0)
+    assert out.loss.item() < 1e-9 and out.scale == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("mode", list(ScaleMode))
+def test_pose_loss_is_invariant_to_the_estimates_scale(mode: ScaleMode) -> None:
+    true = _trajectory()
+    noisy = SE3(true.data.clone())
+    estimate = noisy.retract(torch.randn(8, 6, dtype=torch.float64) * 0.02)
+    reference = pose_loss(estimate, true, mode, max_scale=100.0).loss
+    for c in (0.1, 3.0):
+        scaled = SE3(torch.cat([estimate.translation * c, estimate.quaternion], -1))
+        assert pose_loss(scaled, true, mode, max_scale=100.0).loss.item() == pytest.approx(
+            reference.item(), rel=1e-9
+        )
+    assert reference > 0.005
+
+
+def test_pose_loss_gradient_is_finite_at_the_optimum() -> None:
+    T = _trajectory()
+    data = T.data.clone().requires_grad_(True)
+    pose_loss(SE3(data), T, ScaleMode.UMEYAMA, 10.0).loss.backward()
+    assert torch.isfinite(data.grad).all()
+
+
+def test_pose_loss_penalises_rotation_and_translation_errors() -> None:
+    true = _trajectory()
+    for axis in (0, 4):
+        xi = torch.zeros(8, 6, dtype=torch.float64)
+        xi[3, axis] = 0.1
+        out = pose_loss(true.retract(xi), true, ScaleMode.UMEYAMA, 10.0)
+        assert out.loss > 0.01
+
+
+def test_umeyama_scale_handles_collinear_positions() -> None:
+    x = torch.zeros(10, 3, dtype=torch.float64)
+    x[:, 2] = torch.arange(10.0)
+    assert umeyama_scale(x, 2.5 * x + 1.0).item() == pytest.approx(2.5)
+    with pytest.raises(AlignmentError):
+        umeyama_scale(torch.ones(5, 3), torch.randn(5, 3))
