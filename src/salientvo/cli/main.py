@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from salientvo import __version__
-from salientvo.cli import evaluate, run, score, selfcheck, synth
+from salientvo.cli import demo, evaluate, run, score, selfcheck, synth, train
 from salientvo.cli.runtime import tune_allocator
 
 
@@ -18,11 +18,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"salientvo {__version__}")
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
+    demo.add_parser(subparsers)
     selfcheck.add_parser(subparsers)
     synth.add_parser(subparsers)
     run.add_parser(subparsers)
     score.add_parser(subparsers)
     evaluate.add_parser(subparsers)
+    train.add_parser(subparsers)
     return parser
 
 

@@ -1,0 +1,214 @@
+"""Each stage trains (a few CPU steps reduce its loss), resumes exactly, and never needs
+depth; the manifest lists what was read."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from salientvo.cli.main import main
+from salientvo.nn.network import random_network
+from salientvo.train.clips import read_training_sequences
+from salientvo.train.config import MICRO_RECIPE
+from salientvo.train.distributed import DistInfo
+from salientvo.train.loop import TrainingError
+from salientvo.train.stages import PoseTask, PretrainTask, run_pose_stage, run_pretrain
+from tests.helpers import SEQUENCES
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _overfit(task, steps: int, lr: float) -> list[float]:
+    """Train on one fixed sample (the same seed every step); the losses."""
+    optimiser = torch.optim.Adam(task.parameters(), lr=lr)
+    losses = []
+    for _ in range(steps):
+        optimiser.zero_grad()
+        out = task.sample_loss(0, 0, torch.Generator().manual_seed(0))
+        out.loss.backward()
+        optimiser.step()
+        losses.append(float(out.loss.detach()))
+    return losses
+
+
+@pytest.mark.parametrize("sub_stage", ["feature", "flow"])
+def test_pretraining_steps_reduce_the_loss(photo_folder: Path, sub_stage: str) -> None:
+    config = getattr(MICRO_RECIPE, sub_stage)
+    task = PretrainTask(random_network(MICRO_RECIPE.network, seed=1), config, photo_folder)
+    losses = _overfit(task, 12, 1e-3)
+    assert losses[-1] < 0.9 * losses[0], losses
+
+
+@pytest.mark.parametrize("stage", ["pose", "refine"])
+def test_pose_steps_reduce_the_loss(sequence_root: Path, stage: str) -> None:
+    config = getattr(MICRO_RECIPE, stage)
+    sequences = read_training_sequences(sequence_root / "train")
+    task = PoseTask(random_network(MICRO_RECIPE.network, seed=1), config, sequences, [], DistInfo())
+    losses = _overfit(task, 24, 1e-3)
+    # The unroll's loss is noisy from step to step (BA, patch selection on changing
+    # features); its level falls.
+    assert np.mean(losses[-4:]) < 0.9 * np.mean(losses[:4]), losses
+
+
+def _short(recipe=MICRO_RECIPE, steps: int = 6):
+    pose = replace(recipe.pose, optim=replace(recipe.pose.optim, steps=steps, checkpoint_every=2))
+    return replace(recipe, pose=pose)
+
+
+def test_killed_and_resumed_training_ends_with_the_same_weights(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    recipe = _short()
+    data = sequence_root / "train"
+    full = run_pose_stage(recipe, "pose", data, tmp_path / "full")
+    part = run_pose_stage(recipe, "pose", data, tmp_path / "part", stop_after=3)
+    assert part.steps_done == 3 and not part.weights.exists()
+    # A crash after the last checkpoint (step 2) loses steps 2-3; --resume redoes them.
+    resumed = run_pose_stage(recipe, "pose", data, tmp_path / "part", resume=True)
+    a, b = load_file(full.weights), load_file(resumed.weights)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    rows = (tmp_path / "part" / "metrics.csv").read_text().splitlines()
+    assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(6))
+
+
+def test_pose_and_refine_run_without_depth_and_list_their_data(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    recipe = _short(steps=2)
+    refine = replace(recipe.refine, optim=replace(recipe.refine.optim, steps=2))
+    recipe = replace(recipe, refine=refine)
+    assert not list(sequence_root.rglob("*depth*"))
+    pose = run_pose_stage(
+        recipe, "pose", sequence_root / "train", tmp_path / "pose", validation=sequence_root / "val"
+    )
+    refined = run_pose_stage(
+        recipe, "refine", sequence_root / "train", tmp_path / "refine", init=pose.weights
+    )
+    assert refined.weights.is_file()
+    manifest = json.loads((tmp_path / "pose" / "manifest.json").read_text())
+    assert [s["name"] for s in manifest["sequences"]] == ["a_room", "b_corridor"]
+    assert [s["name"] for s in manifest["validation"]] == ["c_room"]
+    config = json.loads((tmp_path / "refine" / "config.json").read_text())
+    assert config["stage"] == "refine" and config["settings"]["num_salient"] == 12
+    metrics = (tmp_path / "pose" / "metrics.csv").read_text()
+    assert "val_ate" in metrics.splitlines()[0]
+
+
+def test_manifest_holds_no_evaluation_sequence(photo_folder: Path, tmp_path: Path) -> None:
+    recipe = replace(
+        MICRO_RECIPE,
+        feature=replace(MICRO_RECIPE.feature, optim=replace(MICRO_RECIPE.feature.optim, steps=1)),
+        flow=replace(MICRO_RECIPE.flow, optim=replace(MICRO_RECIPE.flow.optim, steps=1)),
+    )
+    run_pretrain(recipe, photo_folder, tmp_path / "pre")
+    for sub in ("feature", "flow"):
+        text = (tmp_path / "pre" / sub / "manifest.json").read_text()
+        assert len(json.loads(text)["photos"]) == 4
+        assert str(SEQUENCES) not in text and "shared/data/sequences" not in text
+
+
+def test_validation_sequences_must_be_held_out(sequence_root: Path, tmp_path: Path) -> None:
+    with pytest.raises(TrainingError, match="also a training sequence"):
+        run_pose_stage(
+            _short(), "pose", sequence_root / "train", tmp_path, validation=sequence_root / "train"
+        )
+
+
+def test_a_checkpoint_holding_code_is_refused(sequence_root: Path, tmp_path: Path) -> None:
+    recipe = _short(steps=4)
+    run_pose_stage(recipe, "pose", sequence_root / "train", tmp_path, stop_after=2)
+    torch.save({"state": np.random.default_rng(0)}, tmp_path / "checkpoint" / "optimizer.pt")
+    with pytest.raises(TrainingError, match="cannot resume"):
+        run_pose_stage(recipe, "pose", sequence_root / "train", tmp_path, resume=True)
+
+
+def test_cli_errors_are_one_line(sequence_root: Path, tmp_path: Path, capsys) -> None:
+    assert (
+        main(
+            [
+                "train",
+                "pose",
+                "--recipe",
+                "micro",
+                "--data",
+                str(tmp_path / "no"),
+                "--out",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 1
+    )
+    assert "error:" in capsys.readouterr().err
+    code = main(
+        [
+            "train",
+            "pose",
+            "--recipe",
+            "micro",
+            "--data",
+            str(sequence_root / "train"),
+            "--out",
+            str(tmp_path / "r2"),
+            "--resume",
+        ]
+    )
+    assert code == 1 and "no checkpoint" in capsys.readouterr().err
+
+
+def _cli(args: list[str], processes: int) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    launcher = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        f"--nproc-per-node={processes}",
+    ]
+    cmd = (
+        [*launcher, "-m", "salientvo", *args]
+        if processes > 1
+        else [sys.executable, "-m", "salientvo", *args]
+    )
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
+
+
+def test_two_processes_match_one_with_the_same_total_batch(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    """torchrun with 2 CPU (gloo) processes, each with half the batch, ends with the weights
+    of 1 process with the whole batch, up to the order of float32 sums."""
+    weights = {}
+    for processes in (1, 2):
+        out = tmp_path / f"p{processes}"
+        args = [
+            "train",
+            "pose",
+            "--recipe",
+            "micro",
+            "--data",
+            str(sequence_root / "train"),
+            "--out",
+            str(out),
+            "--stop-after",
+            "3",
+        ]
+        done = _cli(args, processes)
+        assert done.returncode == 0, done.stderr[-2000:]
+        weights[processes] = load_file(out / "checkpoint" / "model.safetensors")
+    one, two = weights[1], weights[2]
+    worst = max(float((one[k] - two[k]).abs().max()) for k in one)
+    changed = max(
+        float((one[k] - random_network(MICRO_RECIPE.network).state_dict()[k]).abs().max())
+        for k in one
+    )
+    assert worst < 1e-5 and changed > 1e-4, (worst, changed)
