@@ -77,3 +77,43 @@ def write_ply(
         ]
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def plot_patch_confidence(
+    image: np.ndarray,
+    centres: np.ndarray,
+    confidence: np.ndarray,
+    path: str | os.PathLike[str],
+    patch_px: float,
+    title: str = "",
+) -> Path:
+    """A frame (H, W, 3) uint8 with its patches (centres (M, 2) image pixels, squares of
+    ``patch_px``) coloured by their confidence in [0, 1] (grey: no edge yet)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    h, w = image.shape[:2]
+    fig, ax = plt.subplots(figsize=(8, 8 * h / w + 0.6))
+    ax.imshow(image)
+    cmap = plt.get_cmap("RdYlGn")
+    for (x, y), c in zip(centres, confidence, strict=True):
+        colour = "0.6" if not np.isfinite(c) else cmap(float(c))
+        half = patch_px / 2
+        ax.add_patch(
+            Rectangle(
+                (x - half, y - half), patch_px, patch_px, fill=False, edgecolor=colour, lw=1.8
+            )
+        )
+    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1))
+    fig.colorbar(mappable, ax=ax, fraction=0.035, pad=0.02, label="confidence (mean Σ)")
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

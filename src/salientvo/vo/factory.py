@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import torch
 
 from salientvo.geometry.lie import SE3
+from salientvo.models import shipped_weights
 from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.nn.network import load_weights, random_network
 from salientvo.vo.config import PatchSelectionMode, VOConfig
@@ -38,6 +39,8 @@ def build_odometry(
     network_if_random: NetworkConfig = CPU_NETWORK,
     on_final_pose: Callable[[int, float, SE3], None] | None = None,
 ) -> OdometrySetup:
+    if weights is None:
+        weights = shipped_weights(network_if_random)
     if weights is None:
         network = random_network(network_if_random, seed=config.seed).to(device)
         label, random_weights = f"random init (seed {config.seed})", True

@@ -77,6 +77,13 @@ class FrameResult:
     status: TrackingStatus
 
 
+@dataclass(frozen=True)
+class PatchConfidence:
+    frame: int
+    centres: torch.Tensor  # (M, 2) image pixels
+    confidence: torch.Tensor  # (M,) in [0, 1], NaN without edges
+
+
 @dataclass
 class _Anchor:
     """A frame outside the graph: its pose relative to another frame, or interpolated
@@ -108,6 +115,7 @@ class _Graph:
     target: torch.Tensor | None = None
     local: torch.Tensor | None = None  # (E,) patch index within its frame
     hidden: torch.Tensor | None = None  # (E, D)
+    weight: torch.Tensor | None = None  # (E, 2) confidences of the last update
 
     def __len__(self) -> int:
         return len(self.frame_ids)
@@ -311,21 +319,24 @@ class VisualOdometry:
     ) -> None:
         g = self.graph
         hidden = torch.zeros(source.shape[0], self.predictor.hidden_dim, dtype=self.dtype)
+        weight = torch.zeros(source.shape[0], 2, dtype=self.dtype)
         if g.source is None:
-            g.source, g.target, g.local, g.hidden = source, target, local, hidden
+            g.source, g.target, g.local, g.hidden, g.weight = source, target, local, hidden, weight
         else:
             g.source = torch.cat([g.source, source])
             g.target = torch.cat([g.target, target])
             g.local = torch.cat([g.local, local])
             g.hidden = torch.cat([g.hidden, hidden])
+            g.weight = torch.cat([g.weight, weight])
 
     def _keep_edges(self, keep: torch.Tensor) -> None:
         g = self.graph
-        g.source, g.target, g.local, g.hidden = (
+        g.source, g.target, g.local, g.hidden, g.weight = (
             g.source[keep],
             g.target[keep],
             g.local[keep],
             g.hidden[keep],
+            g.weight[keep],
         )
 
     # ------------------------------------------------------------------ the update
@@ -357,6 +368,7 @@ class VisualOdometry:
         with self._timed("flow prediction"):
             prediction = self.predictor.predict(request)
         g.hidden = prediction.hidden
+        g.weight = prediction.weight.to(self.dtype)
         into_newest = (edges.target == len(g) - 1) & (edges.source != len(g) - 1)
         if bool(into_newest.any()):
             self.last_confidence = float(prediction.weight[into_newest].mean())
@@ -504,6 +516,30 @@ class VisualOdometry:
         c, d = g.centres[position], g.inv_depth[position]
         rays = torch.stack([(c[:, 0] - cx) / fx, (c[:, 1] - cy) / fy, torch.ones_like(d)], -1)
         return SE3(g.poses[position]).act(rays / d[:, None])
+
+    def patch_confidence(self, position: int) -> PatchConfidence:
+        """The patches of the graph frame at ``position`` (e.g. -5) and the mean confidence
+        of their edges to other frames at the last update (NaN for a patch without any)."""
+        g = self.graph
+        if not -len(g) <= position < len(g):
+            raise IndexError(f"the graph holds {len(g)} frames, no position {position}")
+        position %= len(g)
+        M = g.centres[position].shape[0]
+        confidence = torch.full((M,), float("nan"), dtype=self.dtype)
+        if g.source is not None and g.weight is not None:
+            mine = (g.source == position) & (g.target != position)
+            total = torch.zeros(M, dtype=self.dtype).index_add_(
+                0, g.local[mine], g.weight[mine].mean(-1)
+            )
+            count = torch.zeros(M, dtype=self.dtype).index_add_(
+                0, g.local[mine], torch.ones(int(mine.sum()), dtype=self.dtype)
+            )
+            confidence = torch.where(count > 0, total / count.clamp_min(1), confidence)
+        return PatchConfidence(
+            frame=g.frame_ids[position],
+            centres=feature_to_image(g.centres[position]),
+            confidence=confidence,
+        )
 
     def points(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The patch point cloud: world points (N, 3) and their colours (N, 3) uint8."""
