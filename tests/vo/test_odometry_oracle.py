@@ -149,3 +149,20 @@ def test_lost_frames_are_reported_and_tracking_restarts(tmp_path):
         seq.ground_truth.subset(settled), traj.subset(settled), "sim3"
     )
     assert before.translation.rmse < ATE_FRACTION * seq.ground_truth.subset(settled).path_length()
+
+
+def test_patch_confidence_reports_the_last_updates_weights(tmp_path):
+    config = SynthConfig(frames=16, seed=3, width=160, height=120, supersample=1)
+    render_sequence(config, tmp_path / "seq")
+    seq = read_tartanair(tmp_path / "seq")
+    vo, _, _ = run(seq)
+    picture = vo.patch_confidence(-5)
+    M = CPU_PRESET.patches_per_frame
+    assert picture.centres.shape == (M, 2) and picture.confidence.shape == (M,)
+    # The oracle's Σ is 1 where the patch is visible in the target, 0 where it is not.
+    seen = picture.confidence[torch.isfinite(picture.confidence)]
+    assert seen.numel() > M // 2 and bool(((seen >= 0) & (seen <= 1)).all())
+    assert float(seen.max()) > 0.5  # most targets of a patch see it
+    assert picture.centres.min() >= 0 and picture.centres[:, 0].max() < 160
+    with pytest.raises(IndexError):
+        vo.patch_confidence(100)

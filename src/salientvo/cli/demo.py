@@ -22,6 +22,7 @@ from salientvo.data.synthetic.motion import MotionConfig, MotionKind
 from salientvo.data.synthetic.scene import SceneFamily
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
+from salientvo.geometry.align import AlignmentError
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory
 from salientvo.nn.config import FEATURE_STRIDE
@@ -35,7 +36,8 @@ DEMO_SEED = 2026
 DEMO_FRAMES = 100
 DEMO_SIZE = (320, 240)
 DEMO_EFFECTS = "lights"
-#: the patch picture shows this graph frame (behind the newest: it has edges both ways)
+#: the patch picture shows this frame of the final graph (behind the newest: it has edges
+#: both ways)
 PICTURE_POSITION = -5
 
 
@@ -50,6 +52,32 @@ def demo_config(frames: int = DEMO_FRAMES, seed: int = DEMO_SEED) -> SynthConfig
         height=DEMO_SIZE[1],
         photos=None,
     )
+
+
+def _plot_results(out, reference, trajectory, picture, picture_image, setup) -> float | None:
+    """Trajectory plot (aligned when possible) and patch picture; the ATE or None."""
+    from salientvo.viz.plots import plot_patch_confidence, plot_trajectory
+
+    try:
+        ate = absolute_trajectory_error(reference, trajectory)
+        ate_m: float | None = ate.translation.rmse
+        shown = Trajectory(
+            trajectory.timestamps, ate.alignment.transform_se3(trajectory.T_world_cam)
+        )
+        title = f"demo: ATE {ate_m:.3f} m (Sim3 aligned)"
+    except AlignmentError:  # e.g. every pose at the start: nothing to align
+        ate_m, shown, title = None, trajectory, "demo: the estimate could not be aligned"
+    plot_trajectory(shown, out / "trajectory.png", reference, title=title)
+    if picture is not None:
+        plot_patch_confidence(
+            picture_image,
+            picture.centres.numpy(),
+            picture.confidence.numpy(),
+            out / "patches.png",
+            patch_px=FEATURE_STRIDE * (2 * setup.odometry.predictor.patch_radius + 1),
+            title=f"frame {picture.frame}: selected patches coloured by confidence",
+        )
+    return ate_m
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -91,47 +119,35 @@ def main(args: argparse.Namespace) -> int:
     intrinsics = torch.tensor(sequence.calibration.intrinsics)
     recent: dict[int, np.ndarray] = {}
     picture = None
+    picture_image = None
     tic = time.perf_counter()
     for i in tqdm(range(len(sequence)), unit="frame", desc="tracking", mininterval=1.0):
         rgb = sequence.image(i)
         recent[i] = rgb
         recent.pop(i - 4 * CPU_PRESET.removal_window, None)
         vo.track(torch.from_numpy(rgb).permute(2, 0, 1).contiguous(), float(i), intrinsics)
-        if i == len(sequence) // 2 and vo.initialised:
-            picture = vo.patch_confidence(PICTURE_POSITION)
-            picture_image = recent[picture.frame]
+    if len(vo.graph):
+        picture = vo.patch_confidence(max(PICTURE_POSITION, -len(vo.graph)))
+        picture_image = recent.get(picture.frame)
+        if picture_image is None:  # older than the images kept
+            picture = None
     trajectory = vo.finish()
     seconds = time.perf_counter() - tic
     trajectory.save_tum(out / "trajectory.txt")
-    ate = absolute_trajectory_error(sequence.ground_truth, trajectory)
     path_m = float(sequence.ground_truth.positions.diff(dim=0).norm(dim=-1).sum())
-    from salientvo.viz.plots import plot_patch_confidence, plot_trajectory
-
-    aligned = Trajectory(trajectory.timestamps, ate.alignment.transform_se3(trajectory.T_world_cam))
-    plot_trajectory(
-        aligned,
-        out / "trajectory.png",
-        sequence.ground_truth,
-        title=f"demo: ATE {ate.translation.rmse:.3f} m (Sim3 aligned)",
-    )
-    if picture is not None:
-        plot_patch_confidence(
-            picture_image,
-            picture.centres.numpy(),
-            picture.confidence.numpy(),
-            out / "patches.png",
-            patch_px=FEATURE_STRIDE * (2 * 1 + 1),
-            title=f"frame {picture.frame}: selected patches coloured by confidence",
-        )
+    ate_m = _plot_results(out, sequence.ground_truth, trajectory, picture, picture_image, setup)
     print(f"weights: {setup.weights}")
     print(
         f"{len(trajectory)}/{len(sequence)} frames posed in {seconds:.1f} s "
         f"({len(sequence) / seconds:.1f} frames/s on {torch.get_num_threads()} threads)"
     )
-    print(
-        f"ATE {ate.translation.rmse:.3f} m (Sim3 aligned) over a {path_m:.1f} m path "
-        f"({100 * ate.translation.rmse / path_m:.1f} %)"
-    )
+    if ate_m is None:
+        print("ATE: not defined (the estimate's positions are degenerate: no motion)")
+    else:
+        print(
+            f"ATE {ate_m:.3f} m (Sim3 aligned) over a {path_m:.1f} m path "
+            f"({100 * ate_m / path_m:.1f} %)"
+        )
     print(
         f"written: {out / 'trajectory.txt'}, {out / 'trajectory.png'}"
         + (f", {out / 'patches.png'}" if picture is not None else "")

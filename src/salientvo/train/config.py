@@ -188,29 +188,29 @@ def _small() -> Recipe:
     )
     flow = replace(
         p.flow,
-        optim=replace(p.flow.optim, steps=1000, batch_size=1, lr=2e-4, checkpoint_every=100),
+        optim=replace(p.flow.optim, steps=600, batch_size=1, lr=2e-4, checkpoint_every=50),
         homography=homography,
         num_salient=48,
         num_random=16,
         nms_radius=1,
         iterations=6,
     )
-    clip = replace(p.pose.clip, frames=10, height=240, width=320)
+    clip = replace(p.pose.clip, frames=8, height=240, width=320)
     pose = replace(
         p.pose,
-        optim=replace(p.pose.optim, steps=2000, lr=2e-4, checkpoint_every=50),
+        optim=replace(p.pose.optim, steps=1200, lr=2e-4, checkpoint_every=50),
         clip=clip,
-        updates=12,
-        init_frames=6,
+        updates=10,
+        init_frames=5,
         num_random=32,
         nms_radius=1,
-        scale_switch=ScaleSwitchConfig(window=200, min_relative_decrease=0.05, max_fraction=0.5),
-        validate_every=250,
+        scale_switch=ScaleSwitchConfig(window=150, min_relative_decrease=0.05, max_fraction=0.5),
+        validate_every=200,
         validation_frames=40,
     )
     refine = replace(
         pose,
-        optim=replace(pose.optim, steps=500, lr=2e-5),
+        optim=replace(pose.optim, steps=300, lr=2e-5),
         clip=replace(clip, max_pose_distance=p.refine.clip.max_pose_distance),
         num_salient=24,
         num_random=8,
