@@ -19,6 +19,7 @@ import csv
 import json
 import math
 import os
+import pickle
 import shutil
 import time
 from collections.abc import Callable
@@ -135,7 +136,7 @@ def _load_checkpoint(
         scheduler.load_state_dict(extra["scheduler"])
         torch.set_rng_state(extra["torch_rng"])
         state = json.loads((folder / STATE_FILE).read_text())
-    except (OSError, KeyError, ValueError, RuntimeError) as exc:
+    except (OSError, KeyError, ValueError, RuntimeError, pickle.UnpicklingError) as exc:
         if isinstance(exc, TrainingError):
             raise
         raise TrainingError(f"{folder}: cannot resume from this checkpoint ({exc})") from None

@@ -34,7 +34,14 @@ from salientvo.train.clips import (
 )
 from salientvo.train.config import HomographyStageConfig, PoseStageConfig, Recipe
 from salientvo.train.distributed import DistInfo
-from salientvo.train.loop import RunResult, SampleLoss, TrainingError, train
+from salientvo.train.loop import (
+    CHECKPOINT_DIR,
+    WEIGHTS_FILE,
+    RunResult,
+    SampleLoss,
+    TrainingError,
+    train,
+)
 from salientvo.train.losses import ScaleMode
 from salientvo.train.pretrain import pretrain_loss, trained_parameters
 from salientvo.train.unroll import pose_unroll_loss
@@ -258,19 +265,22 @@ def run_pretrain(
     ``out``/flow); the flow sub-stage's weights are the stage's result."""
     info = info or DistInfo()
     out = Path(out)
+    sub_stages = (("feature", recipe.feature), ("flow", recipe.flow))
+    if resume and not any((out / name / CHECKPOINT_DIR).is_dir() for name, _ in sub_stages):
+        raise TrainingError(f"{out}: no checkpoint to resume from")
     result = None
     weights = init
-    for name, stage in (("feature", recipe.feature), ("flow", recipe.flow)):
+    for name, stage in sub_stages:
         run_dir = out / name
-        finished = (run_dir / "weights.safetensors").is_file() and resume
-        if finished:
-            weights = run_dir / "weights.safetensors"
+        if resume and (run_dir / WEIGHTS_FILE).is_file():  # this sub-stage is finished
+            weights = run_dir / WEIGHTS_FILE
             continue
         model = _initial_model(recipe, weights, stage.optim.seed).to(device)
         task = PretrainTask(model, stage, photos)
         if info.is_main:
             _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task)
-        can_resume = resume and (run_dir / "checkpoint").is_dir()
+        # --resume continues the sub-stage in progress; the next one starts afresh.
+        can_resume = resume and (run_dir / CHECKPOINT_DIR).is_dir()
         result = train(task, stage.optim, run_dir, can_resume, info, progress)
         weights = result.weights
     if result is None:  # both sub-stages were already finished
@@ -304,5 +314,4 @@ def run_pose_stage(
     run_dir = Path(out)
     if info.is_main:
         _write_run_files(run_dir, recipe, stage, settings, task)
-    can_resume = resume and (run_dir / "checkpoint").is_dir()
-    return train(task, settings.optim, run_dir, can_resume, info, progress, stop_after)
+    return train(task, settings.optim, run_dir, resume, info, progress, stop_after)
