@@ -457,9 +457,10 @@ def _note(config: EvalConfig, rows: list[dict[str, Any]]) -> str:
     ]
     if any(r["coincident_limit"] for r in rows):
         lines.append(
-            f"{LIMIT_MARK} the estimate's positions coincide (e.g. the constant-pose baseline): "
-            "the least-squares Sim(3) scale is 0 and the ATE is the ground truth's RMS spread "
-            "about its centroid, an upper bound of any estimate's Sim(3) ATE on these frames."
+            f"{LIMIT_MARK} in at least one trial the estimated positions all coincide (e.g. the "
+            "constant-pose baseline): there the least-squares Sim(3) scale is 0 and the ATE is "
+            "the ground truth's RMS spread about its centroid, an upper bound of any estimate's "
+            "Sim(3) ATE on these frames (per-trial values in results.json)."
         )
     if any(r["ground_truth"] == GroundTruthKind.POSITIONS for r in rows):
         lines.append(f"{NOT_APPLICABLE} no RPE: the ground truth has positions only.")
