@@ -108,7 +108,9 @@ def _trajectory(n: int = 8, seed: int = 0) -> SE3:
 def test_pose_loss_is_zero_for_the_true_trajectory(mode: ScaleMode) -> None:
     T = _trajectory()
     out = pose_loss(T, T, mode, max_scale=10.0)
-    assert out.loss.item() < 1e-9 and out.scale == pytest.approx(1.0)
+    # The estimate is brought to the units of the true mean step.
+    mean_step = float(T.translation.diff(dim=0).norm(dim=-1).mean())
+    assert out.loss.item() < 1e-9 and out.scale == pytest.approx(1 / mean_step)
 
 
 @pytest.mark.parametrize("mode", list(ScaleMode))

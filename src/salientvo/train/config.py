@@ -129,8 +129,10 @@ class PoseStageConfig:
     nms_radius: int = 4
     ba: BAConfig = TRAINING_BA_CONFIG
     scale_switch: ScaleSwitchConfig = field(default_factory=ScaleSwitchConfig)
-    #: the estimate's scale factor is clamped to this (DPVO)
-    max_scale: float = 10.0
+    #: the estimate's scale factor is clamped to this; it only guards against an estimate
+    #: that does not move (DPVO's 10 applies to scenes it normalised by their true depth;
+    #: here the estimate starts in units of its random initial depths)
+    max_scale: float = 100.0
     #: held-out sequences and how often their ATE is measured (0: never)
     validate_every: int = 5000
     validation_frames: int = 60

@@ -11,7 +11,8 @@
   error e it is minimal at w = 1/e², i.e. at min(1, 1/e²) for w ∈ (0, 1).
 * Pose loss (eq. 10): Σ_ij ‖Log(G_ij⁻¹ T_ij)‖ over ordered frame pairs, G ground truth and T
   the estimate, whose translations are first scaled by a detached factor s (translation
-  normalisation, then Umeyama: see :class:`ScaleMode`).
+  normalisation, then Umeyama: see :class:`ScaleMode`), both in units of the clip's mean
+  true step between consecutive frames (so that every scene scale weighs alike).
 """
 
 from __future__ import annotations
@@ -149,10 +150,18 @@ def _safe_norm(x: torch.Tensor) -> torch.Tensor:
 
 
 def pose_loss(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> PoseLoss:
-    """Eq. 10 over every ordered pair i ≠ j of the n frames of (n,) camera-to-world poses."""
+    """Eq. 10 over every ordered pair i ≠ j of the n frames of (n,) camera-to-world poses.
+
+    Translations are compared in units of the ground truth's mean consecutive-frame step
+    (``translation`` is reported back in ground-truth units)."""
     n = T_est.shape[0]
     if T_true.shape[0] != n or n < 2:
         raise ValueError(f"need the same n >= 2 poses, got {n} and {T_true.shape[0]}")
+    # Ground-truth translations in units of the clip's mean step: a car's clip and a
+    # hand-held one weigh alike (DPVO normalises scenes by their true depth instead).
+    unit = float(_mean_step(T_true))
+    unit = unit if unit > MIN_STEP_LENGTH else 1.0
+    T_true = SE3(torch.cat([T_true.translation / unit, T_true.quaternion], dim=-1))
     s = estimate_scale(T_est, T_true, mode, max_scale)
     T_true = T_true.to(T_est.dtype)
     scaled = SE3(torch.cat([T_est.translation * s, T_est.quaternion], dim=-1))
@@ -164,7 +173,7 @@ def pose_loss(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> Pos
     xi = G_ij.inv().compose(T_ij).log()
     return PoseLoss(
         loss=_safe_norm(xi).mean(),
-        translation=xi[:, :3].detach().norm(dim=-1).mean(),
+        translation=xi[:, :3].detach().norm(dim=-1).mean() * unit,
         rotation_deg=torch.rad2deg(xi[:, 3:].detach().norm(dim=-1).mean()),
         scale=s,
     )
