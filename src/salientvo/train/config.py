@@ -200,10 +200,13 @@ def _small() -> Recipe:
     clip = replace(p.pose.clip, frames=8, height=240, width=320)
     pose = replace(
         p.pose,
-        optim=replace(p.pose.optim, steps=1200, lr=2e-4, checkpoint_every=50),
+        optim=replace(p.pose.optim, steps=900, lr=2e-4, checkpoint_every=50),
         clip=clip,
         updates=10,
         init_frames=5,
+        # From the first update: its δ (identity poses, fresh hidden state) is what the
+        # odometry's static-start probe reads; unsupervised, it shrank within 150 steps.
+        loss_from_update=0,
         num_random=32,
         nms_radius=1,
         scale_switch=ScaleSwitchConfig(window=150, min_relative_decrease=0.05, max_fraction=0.5),
@@ -212,7 +215,7 @@ def _small() -> Recipe:
     )
     refine = replace(
         pose,
-        optim=replace(pose.optim, steps=300, lr=2e-5),
+        optim=replace(pose.optim, steps=200, lr=2e-5),
         clip=replace(clip, max_pose_distance=p.refine.clip.max_pose_distance),
         num_salient=24,
         num_random=8,

@@ -22,6 +22,7 @@ import torch
 
 from salientvo.data.homography import HomographyDataset
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
+from salientvo.geometry.align import AlignmentError
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory, atomic_write_text
 from salientvo.nn.network import SalientVONet, load_weights, random_network
@@ -149,7 +150,10 @@ def _sequence_ate(model: SalientVONet, seq: ImageSequence, config: PoseStageConf
     reference = Trajectory(
         torch.arange(count, dtype=torch.float64), seq.ground_truth.T_world_cam[:count]
     )
-    return absolute_trajectory_error(reference, estimate).translation.rmse
+    try:
+        return absolute_trajectory_error(reference, estimate).translation.rmse
+    except AlignmentError:  # e.g. every frame posed at the start: not a number
+        return math.nan
 
 
 def validation_ate(
