@@ -23,8 +23,9 @@ from salientvo.data.sequence import DatasetFormatError, ImageSequence
 from salientvo.eval.benchmark import EvalConfig, Method, RunRecord, run_benchmark, score_results
 from salientvo.eval.datasets import Dataset, find_sequences, sequence_folders
 from salientvo.eval.splits import SPLITS, DatasetProtocol, SplitError, protocol
+from salientvo.models import shipped_weights
 from salientvo.vo.config import PRESETS
-from salientvo.vo.factory import RANDOM_WEIGHTS_WARNING
+from salientvo.vo.factory import PRESET_NETWORKS, RANDOM_WEIGHTS_WARNING
 
 PROG = "salientvo eval"
 DEFAULT_PRESET = "cpu"
@@ -155,7 +156,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     if config.method == Method.ODOMETRY and args.weights is None:
-        print(RANDOM_WEIGHTS_WARNING, file=sys.stderr)
+        shipped = shipped_weights(PRESET_NETWORKS[config.preset])
+        print(
+            RANDOM_WEIGHTS_WARNING if shipped is None else f"weights: shipped model {shipped}",
+            file=sys.stderr,
+        )
     try:
         run_benchmark(sequences, config, args.out, on_run=_report)
     except (FileExistsError, ValueError) as exc:

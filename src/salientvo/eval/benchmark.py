@@ -55,7 +55,7 @@ from salientvo.geometry.metrics import (
     relative_pose_error,
 )
 from salientvo.geometry.trajectory import Trajectory, TUMWriter, atomic_write_text
-from salientvo.vo.config import PRESETS, VOConfig
+from salientvo.vo.config import PRESETS, PatchSelectionMode, VOConfig
 from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
 
 CONFIG_FILE = "eval_config.json"
@@ -99,6 +99,8 @@ class EvalConfig:
     crop: tuple[int, int] = (0, 0)
     #: odometry settings replacing the preset's (None: the preset's)
     nms_radius: int | None = None
+    #: patch selection at inference ("salient" or "random"; None: the preset's)
+    selection: str | None = None
     removal_window: int | None = None
     #: EuRoC: camera ground truth (T_BS applied) or, as DPVO, the body's
     camera_ground_truth: bool = True
@@ -120,6 +122,10 @@ class EvalConfig:
             name: value
             for name, value in (
                 ("nms_radius", self.nms_radius),
+                (
+                    "selection",
+                    None if self.selection is None else PatchSelectionMode(self.selection),
+                ),
                 ("removal_window", self.removal_window),
             )
             if value is not None
