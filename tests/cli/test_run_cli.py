@@ -13,6 +13,7 @@ import pytest
 
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.geometry.trajectory import Trajectory
+from salientvo.models import CPU_MODEL_FILE
 from salientvo.nn.config import CPU_NETWORK
 from salientvo.nn.network import random_network, save_weights
 from tests.helpers import shared_sequence
@@ -54,7 +55,8 @@ def test_writes_a_pose_for_every_frame_a_plot_and_a_point_cloud(sequence, tmp_pa
         tmp_path / "points.ply",
     )
     assert proc.returncode == 0, proc.stderr
-    assert "RANDOM initialisation" in proc.stderr  # said loudly while no trained weights exist
+    # The CPU preset runs the shipped model by default.
+    assert "RANDOM" not in proc.stderr and CPU_MODEL_FILE in proc.stdout
     traj = Trajectory.load_tum(out)
     assert len(traj) == FRAMES
     np.testing.assert_allclose(traj.timestamps.numpy(), np.arange(FRAMES) / 10.0)
@@ -196,3 +198,20 @@ def test_hospital_sequence_gives_189_poses_identically_twice(tmp_path):
     traj = Trajectory.load_tum(tmp_path / "a.txt")
     assert len(traj) == 189 and bool(np.isfinite(traj.T_world_cam.data.numpy()).all())
     assert (tmp_path / "a.txt").read_bytes() == (tmp_path / "b.txt").read_bytes()
+
+
+def test_a_preset_without_shipped_weights_says_so_loudly(sequence, tmp_path):
+    proc = run_cli(
+        "--images",
+        sequence / "image_left",
+        "--calib",
+        sequence / "calib.txt",
+        "--out",
+        tmp_path / "t.txt",
+        "--preset",
+        "paper",
+        "--max-frames",
+        10,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "RANDOM initialisation" in proc.stderr

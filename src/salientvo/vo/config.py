@@ -36,8 +36,9 @@ class VOConfig:
     init_frames: int = 8
     init_iterations: int = 12
     updates_per_frame: int = 1
-    #: before initialisation, a new frame whose median predicted flow is below this
-    #: (pixels at 1/4 resolution) counts as static: it gets the previous pose
+    #: before initialisation, a new frame whose median image motion since the last kept
+    #: frame (Lucas-Kanade on corners) is below this many pixels at the 1/4 feature
+    #: resolution (DPVO's motion-probe threshold) counts as static: it gets the previous pose
     static_flow: float = 2.0
     #: the newest frame is lost when the mean confidence of the edges into it is below this
     lost_confidence: float = 0.05

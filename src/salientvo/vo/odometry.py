@@ -5,8 +5,9 @@ Per frame (after DPVO's proven structure):
 1. The predictor picks the frame's patches; its pose is predicted by a damped
    constant-velocity model and its patches' inverse depths start at the median of the
    last frames' (random at the very start).
-2. Before initialisation, a frame whose predicted flow is tiny is static: it gets the
-   previous frame's pose and does not enter the graph (a static start waits for motion).
+2. Before initialisation, a frame whose image motion since the last kept frame is tiny
+   (Lucas-Kanade on corners, see ``_probe_motion``) is static: it gets the previous
+   frame's pose and does not enter the graph (a static start waits for motion).
 3. Edges: every patch of the last ``patch_lifetime`` frames to the new frame, and every
    patch of the new frame to those frames (itself included).
 4. Once ``init_frames`` frames are in, ``init_iterations`` updates initialise the graph;
@@ -30,11 +31,14 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+import cv2
+import numpy as np
 import torch
 
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.reprojection import Edges, reproject_patches
 from salientvo.geometry.trajectory import Trajectory
+from salientvo.nn.config import FEATURE_STRIDE
 from salientvo.optim.ba import bundle_adjust
 from salientvo.vo.config import VOConfig
 from salientvo.vo.predictor import FlowPredictor, FlowRequest, feature_intrinsics, feature_to_image
@@ -48,7 +52,19 @@ DEPTH_SEED_FRAMES = 3
 #: a skipped frame whose median flow (feature pixels) is below this has not moved at all
 STILL_FLOW = 0.25
 #: the static test uses the edges predicted with at least this confidence
-STATIC_MIN_WEIGHT = 0.5
+#: the static-start probe (pyramidal Lucas-Kanade on Shi-Tomasi corners, OpenCV)
+PROBE_CORNERS = 200
+PROBE_CORNER_QUALITY = 0.01
+PROBE_CORNER_DISTANCE_PX = 8
+PROBE_MIN_TRACKS = 10
+PROBE_WINDOW_PX = (21, 21)
+PROBE_PYRAMID_LEVELS = 3
+
+
+def _grey(image: torch.Tensor) -> np.ndarray:
+    """(3, H, W) uint8 RGB → (H, W) uint8 grey."""
+    rgb = image.detach().cpu().permute(1, 2, 0).contiguous().numpy().astype(np.uint8)
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
 
 
 def _colours_at(image: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
@@ -140,6 +156,8 @@ class VisualOdometry:
         self.initialised = False
         self.count = 0
         self.image_size: tuple[int, int] | None = None
+        #: grey image of the last frame kept in the graph (for the static-start probe)
+        self.last_kept_grey: np.ndarray | None = None
         self.dtype = torch.float32
         self.pending_static: list[tuple[int, float]] = []
         #: wall-clock seconds spent per stage (CPU timings; on CUDA without synchronisation)
@@ -174,11 +192,8 @@ class VisualOdometry:
         K = feature_intrinsics(torch.as_tensor(intrinsics, dtype=self.dtype))
         pose = self._predicted_pose(timestamp)
         inv_depth = self._initial_inv_depth(centres.shape[0])
-        probe = (
-            self._probe_flow(frame, centres, inv_depth, K)
-            if len(self.graph) and not self.initialised
-            else None
-        )
+        grey = _grey(image)
+        probe = self._probe_motion(grey) if len(self.graph) and not self.initialised else None
         if probe is not None and probe < self.config.static_flow:
             # Not enough motion yet: the frame stays out of the graph; its pose is set when
             # the next frame is kept (see _anchor_static_frames).
@@ -190,6 +205,7 @@ class VisualOdometry:
         self._append_frame(
             frame, timestamp, pose, K, centres, inv_depth, _colours_at(image, centres)
         )
+        self.last_kept_grey = grey
         self._anchor_static_frames(frame)
         self._add_edges()
         if not self.initialised and len(self.graph) >= self.config.init_frames:
@@ -393,40 +409,31 @@ class VisualOdometry:
             g.poses[i] = result.T_world_cam.data[i]
             g.inv_depth[i] = result.inv_depth[i * M : (i + 1) * M]
 
-    def _probe_flow(self, frame, centres, inv_depth, K) -> float | None:
-        """Median predicted flow of the previous frame's patches into the new frame (None
-        when no prediction is confident)."""
-        g = self.graph
-        M = g.centres[-1].shape[0]
-        frame_ids = (*g.frame_ids[-1:], frame)
-        # The new frame at the previous frame's pose: δ is then the whole apparent motion.
-        T = SE3(torch.stack([g.poses[-1], g.poses[-1]]))
-        cen = torch.cat([g.centres[-1], centres.to(self.dtype).cpu()])
-        dep = torch.cat([g.inv_depth[-1], inv_depth])
-        Ks = torch.stack([g.intrinsics[-1], K])
-        edges = Edges(
-            torch.zeros(M, dtype=torch.long), torch.ones(M, dtype=torch.long), torch.arange(M)
-        )
-        coords = reproject_patches(
-            T, Ks, cen, dep, edges, radius=self.predictor.patch_radius
-        ).coords
-        P = 2 * self.predictor.patch_radius + 1
-        request = FlowRequest(
-            frame_ids,
-            M,
-            edges.source,
-            edges.target,
-            edges.patch,
-            coords.reshape(-1, P, P, 2),
-            torch.zeros(M, self.predictor.hidden_dim, dtype=self.dtype),
-        )
-        prediction = self.predictor.predict(request)
-        usable = prediction.weight.mean(dim=-1) > STATIC_MIN_WEIGHT
-        if not bool(usable.any()):
-            return None
-        return float(prediction.delta[usable].norm(dim=-1).median())
+    def _probe_motion(self, grey: np.ndarray) -> float | None:
+        """Median image motion (feature pixels) from the last kept frame to the new one,
+        tracked with pyramidal Lucas-Kanade on corners of the kept frame (None when it has
+        too few corners to tell).
 
-    # ------------------------------------------------------------- graph pruning
+        DPVO probes with the network's first δ; a network trained on poses alone has no
+        reason to calibrate that δ (ours shrank to a tenth of the true motion within a few
+        hundred steps), so the static start reads the images instead."""
+        prev = self.last_kept_grey
+        if prev is None or prev.shape != grey.shape:
+            return None
+        corners = cv2.goodFeaturesToTrack(
+            prev, PROBE_CORNERS, PROBE_CORNER_QUALITY, PROBE_CORNER_DISTANCE_PX
+        )
+        if corners is None or len(corners) < PROBE_MIN_TRACKS:
+            return None
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(
+            prev, grey, corners, None, winSize=PROBE_WINDOW_PX, maxLevel=PROBE_PYRAMID_LEVELS
+        )
+        ok = status.reshape(-1) == 1
+        if int(ok.sum()) < PROBE_MIN_TRACKS:
+            return None
+        shift = np.linalg.norm((moved - corners).reshape(-1, 2)[ok], axis=1)
+        return float(np.median(shift)) / FEATURE_STRIDE
+
     def _flow_magnitude(self, i: int, j: int) -> float:
         """Mean flow of frame i's patches into frame j (feature pixels), DPVO's mix of the
         full flow and the flow with the rotation removed."""
