@@ -2,7 +2,8 @@
 # `salientvo eval` over the four shared real sequences (../shared/data/sequences: TartanAir
 # hospital P000, KITTI 06 frames 0-50, EuRoC V1_01_easy first 95 frames, TUM fr3
 # long_office_household 17 frames), each passed as one sequence folder (--root), with
-#   * the odometry: $WEIGHTS if set, else the seeded random network of the preset, and
+#   * the odometry: $WEIGHTS if set, else the preset's default (the shipped model for the cpu
+#     preset; a seeded random network for a preset without shipped weights), and
 #   * the constant-pose baseline (every frame at the identity), scored by the same code;
 # then prints one markdown table of both (benchmarks/eval_shared_table.py).
 #
