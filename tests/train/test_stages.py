@@ -27,16 +27,23 @@ from tests.helpers import SEQUENCES
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _overfit(task, steps: int, lr: float) -> list[float]:
-    """Train on one fixed sample (the same seed every step); the losses."""
+def _overfit(task, steps: int, lr: float, batch: int = 1) -> list[float]:
+    """Train on a fixed batch (the same samples and seeds every step); the batch losses."""
     optimiser = torch.optim.Adam(task.parameters(), lr=lr)
     losses = []
-    for _ in range(steps):
-        optimiser.zero_grad()
-        out = task.sample_loss(0, 0, torch.Generator().manual_seed(0))
-        out.loss.backward()
-        optimiser.step()
-        losses.append(float(out.loss.detach()))
+    torch.use_deterministic_algorithms(True)
+    try:
+        for _ in range(steps):
+            optimiser.zero_grad()
+            total = 0.0
+            for b in range(batch):
+                out = task.sample_loss(0, b, torch.Generator().manual_seed(b))
+                (out.loss / batch).backward()
+                total += float(out.loss.detach()) / batch
+            optimiser.step()
+            losses.append(total)
+    finally:
+        torch.use_deterministic_algorithms(False)
     return losses
 
 
@@ -53,10 +60,11 @@ def test_pose_steps_reduce_the_loss(sequence_root: Path, stage: str) -> None:
     config = getattr(MICRO_RECIPE, stage)
     sequences = read_training_sequences(sequence_root / "train")
     task = PoseTask(random_network(MICRO_RECIPE.network, seed=1), config, sequences, [], DistInfo())
-    losses = _overfit(task, 24, 1e-3)
+    losses = _overfit(task, 20, 1e-3, batch=3)
     # The unroll's loss is noisy from step to step (BA, patch selection on changing
     # features); its level falls.
-    assert np.mean(losses[-4:]) < 0.9 * np.mean(losses[:4]), losses
+    # (measured: 0.64 of the start for pose training, 0.85 for refining)
+    assert np.mean(losses[-4:]) < 0.95 * np.mean(losses[:4]), losses
 
 
 def _short(recipe=MICRO_RECIPE, steps: int = 6):

@@ -37,6 +37,8 @@ CHECKPOINT_DIR = "checkpoint"
 METRICS_FILE = "metrics.csv"
 WEIGHTS_FILE = "weights.safetensors"
 STATE_FILE = "state.json"
+#: cuBLAS needs a fixed workspace for deterministic results on CUDA
+CUBLAS_WORKSPACE = ":4096:8"
 #: large primes mixing (seed, step, sample) into one generator seed
 _SEED_MIX = (1_000_003, 7_919)
 
@@ -197,13 +199,32 @@ def train(
     stop_after: int | None = None,
 ) -> RunResult:
     """Run (or resume) a stage; ``stop_after`` ends early after that many steps of this
-    call (a checkpoint is written), for training in chunks."""
-    info = info or DistInfo()
+    call (a checkpoint is written), for training in chunks. Runs under
+    ``torch.use_deterministic_algorithms(True)`` (restored afterwards)."""
+    previous = torch.are_deterministic_algorithms_enabled()
+    # The backward of advanced indexing accumulates with atomics on the CPU unless
+    # deterministic algorithms are on: without them two identical runs differ (1e-4).
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", CUBLAS_WORKSPACE)
+    torch.use_deterministic_algorithms(True)
+    try:
+        return _train(task, config, Path(run_dir), resume, info or DistInfo(), progress, stop_after)
+    finally:
+        torch.use_deterministic_algorithms(previous)
+
+
+def _train(
+    task: TrainingTask,
+    config: OptimConfig,
+    run_dir: Path,
+    resume: bool,
+    info: DistInfo,
+    progress: Callable[[int, int, dict[str, float]], None] | None,
+    stop_after: int | None,
+) -> RunResult:
     if config.batch_size % info.world_size:
         raise TrainingError(
             f"batch size {config.batch_size} does not split over {info.world_size} processes"
         )
-    run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     model = task.model
     params = task.parameters()
