@@ -28,6 +28,7 @@ from salientvo.nn.network import SalientVONet
 from salientvo.nn.salient import SalientConfig, select_mixed
 from salientvo.train.config import HomographyStageConfig
 from salientvo.train.losses import feature_loss, flow_nll, masked_mean
+from salientvo.train.unroll import edges_between
 from salientvo.vo.predictor import feature_to_image, image_to_feature
 
 PIXEL_MAX = 255.0
@@ -86,17 +87,6 @@ def _features_loss(
     return masked_mean(loss, mask & salient), masked_mean(loss, mask & ~salient)
 
 
-def _all_pair_edges(N: int, M: int, device: torch.device) -> tuple[torch.Tensor, ...]:
-    i, j = torch.meshgrid(torch.arange(N), torch.arange(N), indexing="ij")
-    off = i != j
-    i, j = i[off], j[off]
-    k = torch.arange(M)
-    source = i.repeat_interleave(M)
-    target = j.repeat_interleave(M)
-    patch = source * M + k.repeat(i.numel())
-    return source.to(device), target.to(device), patch.to(device)
-
-
 def _flow_loss(
     model: SalientVONet,
     sample: HomographySample,
@@ -114,7 +104,8 @@ def _flow_loss(
     patches = patch_features(fmap, frame, flat_centres, net.patch_radius)
     context = patch_features(cmap, frame, flat_centres, 0)[:, :, 0, 0]
     pyramid = feature_pyramid(fmap, net.corr_levels)
-    source, target, patch = _all_pair_edges(N, M, device)
+    frames = torch.arange(N, device=device)
+    source, target, patch = edges_between(frames, frames, M, device, include_self=False)
     offsets = patch_offsets(net.patch_radius, flat_centres.dtype, device)
     P = net.patch_size
     true_coords = torch.empty(source.shape[0], P * P, 2, device=device)

@@ -51,12 +51,19 @@ class UnrollLoss:
         }
 
 
-def _edges_between(
-    sources: torch.Tensor, targets: torch.Tensor, M: int, device: torch.device
+def edges_between(
+    sources: torch.Tensor,
+    targets: torch.Tensor,
+    M: int,
+    device: torch.device,
+    include_self: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Edges from every patch of the ``sources`` frames to every ``targets`` frame."""
+    """(source, target, patch) edges from every one of the M patches of each ``sources``
+    frame to every ``targets`` frame (patch index = frame · M + k)."""
     i, j = torch.meshgrid(sources, targets, indexing="ij")
     i, j = i.reshape(-1), j.reshape(-1)
+    if not include_self:
+        i, j = i[i != j], j[i != j]
     k = torch.arange(M, device=device)
     source = i.repeat_interleave(M)
     target = j.repeat_interleave(M)
@@ -107,7 +114,7 @@ def pose_unroll_loss(
     inv_depth = torch.rand(N * M, generator=generator).to(device)
     n = config.init_frames
     first = torch.arange(n, device=device)
-    source, target, patch = _edges_between(first, first, M, device)
+    source, target, patch = edges_between(first, first, M, device)
     hidden = torch.zeros(source.shape[0], net.context_dim, device=device)
     P = net.patch_size
     losses = []
@@ -122,8 +129,8 @@ def pose_unroll_loss(
             inv_depth[n * M : (n + 1) * M] = previous.median()
             old = torch.arange(n, device=device)
             new = torch.tensor([n], device=device)
-            s1, t1, p1 = _edges_between(old, new, M, device)
-            s2, t2, p2 = _edges_between(new, torch.arange(n + 1, device=device), M, device)
+            s1, t1, p1 = edges_between(old, new, M, device)
+            s2, t2, p2 = edges_between(new, torch.arange(n + 1, device=device), M, device)
             source = torch.cat([source, s1, s2])
             target = torch.cat([target, t1, t2])
             patch = torch.cat([patch, p1, p2])
