@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import torch
 
-from salientvo.data.images import ImageReadError, list_images, read_rgb
+from salientvo.data.images import ImageReadError, jitter_colour, list_images, read_rgb
 
 
 @dataclass(frozen=True)
@@ -164,17 +164,8 @@ def _appearance(
     image: np.ndarray, config: HomographyConfig, rng: np.random.Generator
 ) -> np.ndarray:
     """A^t on a float32 RGB image in [0, 1]."""
-    out = image
-    if config.saturation > 0 or config.hue_deg > 0:
-        hsv = cv2.cvtColor(out, cv2.COLOR_RGB2HSV)  # H in degrees for float input
-        hsv[..., 0] = np.mod(hsv[..., 0] + rng.uniform(-config.hue_deg, config.hue_deg), 360.0)
-        hsv[..., 1] = np.clip(
-            hsv[..., 1] * (1 + rng.uniform(-config.saturation, config.saturation)), 0, 1
-        )
-        out = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
-    gain = 1 + rng.uniform(-config.contrast, config.contrast)
-    offset = rng.uniform(-config.brightness, config.brightness)
-    out = (out - 0.5) * gain + 0.5 + offset
+    c = config
+    out = jitter_colour(image, rng, c.hue_deg, c.saturation, c.contrast, c.brightness)
     if config.blur_probability > 0 and rng.random() < config.blur_probability:
         length = int(rng.integers(3, max(config.max_blur_px, 3) + 1))
         kernel = np.zeros((length, length), np.float32)

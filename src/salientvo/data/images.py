@@ -70,3 +70,28 @@ def write_png(path: str | os.PathLike[str], rgb: np.ndarray) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_bytes(encoded.tobytes())
     os.replace(tmp, path)
+
+
+def jitter_colour(
+    rgb: np.ndarray,
+    rng: np.random.Generator,
+    hue_deg: float,
+    saturation: float,
+    contrast: float,
+    brightness: float,
+) -> np.ndarray:
+    """One random colour change of float32 RGB in [0, 1], an image (H, W, 3) or a stack
+    (N, H, W, 3): a hue shift within ±``hue_deg`` and a saturation gain within
+    1 ± ``saturation`` (when either is on), then a contrast gain within 1 ± ``contrast``
+    about ½ and a brightness offset within ±``brightness``; drawn in that order. Not
+    clipped."""
+    out = rgb
+    if saturation > 0 or hue_deg > 0:
+        frames = out.reshape(-1, *out.shape[-3:])
+        hsv = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2HSV) for f in frames])  # H in degrees
+        hsv[..., 0] = np.mod(hsv[..., 0] + rng.uniform(-hue_deg, hue_deg), 360.0)
+        hsv[..., 1] = np.clip(hsv[..., 1] * (1 + rng.uniform(-saturation, saturation)), 0, 1)
+        out = np.stack([cv2.cvtColor(f, cv2.COLOR_HSV2RGB) for f in hsv]).reshape(rgb.shape)
+    gain = 1 + rng.uniform(-contrast, contrast)
+    offset = rng.uniform(-brightness, brightness)
+    return (out - 0.5) * gain + 0.5 + offset

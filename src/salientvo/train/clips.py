@@ -15,9 +15,10 @@ import cv2
 import numpy as np
 import torch
 
-from salientvo.data.images import read_rgb
+from salientvo.data.images import jitter_colour, read_rgb
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
+from salientvo.data.transform import ResizeCrop
 from salientvo.geometry.lie import SE3
 from salientvo.train.config import AugmentConfig, ClipConfig
 
@@ -83,14 +84,15 @@ def sample_clip_frames(
 def resize_with_intrinsics(
     rgb: np.ndarray, intrinsics: tuple[float, float, float, float], height: int, width: int
 ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
-    """Resize to (height, width), intrinsics adjusted (pixel centres at integers:
-    u' = (u + ½)·s − ½)."""
+    """Resize to (height, width) (area interpolation when shrinking), with the intrinsics
+    of :class:`~salientvo.data.transform.ResizeCrop`."""
     h, w = rgb.shape[:2]
-    sx, sy = width / w, height / h
-    interp = cv2.INTER_AREA if sx < 1 or sy < 1 else cv2.INTER_LINEAR
-    out = cv2.resize(rgb, (width, height), interpolation=interp) if (sx, sy) != (1, 1) else rgb
-    fx, fy, cx, cy = intrinsics
-    return out, (fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5)
+    shrink = width < w or height < h
+    interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+    out = (
+        cv2.resize(rgb, (width, height), interpolation=interp) if (w, h) != (width, height) else rgb
+    )
+    return out, ResizeCrop((width, height)).intrinsics(intrinsics, w, h)
 
 
 def photometric_augment(
@@ -98,16 +100,8 @@ def photometric_augment(
 ) -> np.ndarray:
     """One colour jitter for the whole clip (N, H, W, 3) float32 in [0, 1], and greyscale
     with a probability (DPVO's augmentation)."""
-    out = images
-    if config.saturation > 0 or config.hue_deg > 0:
-        hsv = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2HSV) for f in out])
-        hsv[..., 0] = np.mod(hsv[..., 0] + rng.uniform(-config.hue_deg, config.hue_deg), 360.0)
-        gain = 1 + rng.uniform(-config.saturation, config.saturation)
-        hsv[..., 1] = np.clip(hsv[..., 1] * gain, 0, 1)
-        out = np.stack([cv2.cvtColor(f, cv2.COLOR_HSV2RGB) for f in hsv])
-    contrast = 1 + rng.uniform(-config.contrast, config.contrast)
-    brightness = rng.uniform(-config.brightness, config.brightness)
-    out = (out - 0.5) * contrast + 0.5 + brightness
+    c = config
+    out = jitter_colour(images, rng, c.hue_deg, c.saturation, c.contrast, c.brightness)
     if rng.random() < config.grayscale_probability:
         grey = out @ np.array([0.299, 0.587, 0.114], np.float32)
         out = np.repeat(grey[..., None], 3, axis=-1)

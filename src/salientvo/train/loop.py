@@ -247,17 +247,14 @@ def _train(
             out = task.sample_loss(step, b, generator)
             (out.loss / config.batch_size).backward()
             per_sample.append(out.metrics)
+        # After the reduction every process holds the same gradients, so the same norm.
         reduce_gradients(params, info)
-        finite = torch.tensor(
-            [float(all(bool(torch.isfinite(p.grad).all()) for p in params if p.grad is not None))]
-        )
-        all_reduce_sum(finite, info)
         metrics = _mean_metrics(per_sample, info, config.batch_size)
-        if float(finite) == info.world_size:
-            grad_norm = torch.nn.utils.clip_grad_norm_(params, config.grad_clip_norm)
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(params, config.grad_clip_norm))
+        if math.isfinite(grad_norm):
             optimizer.step()
-            metrics["grad_norm"] = float(grad_norm)
-        else:
+            metrics["grad_norm"] = grad_norm
+        else:  # a non-finite gradient anywhere: skip the step
             skipped += 1
             metrics["grad_norm"] = math.nan
         metrics["lr"] = scheduler.get_last_lr()[0]

@@ -25,10 +25,9 @@ from salientvo.geometry.reprojection import patch_offsets
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.encoder import normalise_images
 from salientvo.nn.network import SalientVONet
-from salientvo.nn.salient import SalientConfig, select_mixed
 from salientvo.train.config import HomographyStageConfig
 from salientvo.train.losses import feature_loss, flow_nll, masked_mean
-from salientvo.train.unroll import edges_between
+from salientvo.train.unroll import edges_between, select_patches
 from salientvo.vo.predictor import feature_to_image, image_to_feature
 
 PIXEL_MAX = 255.0
@@ -150,16 +149,13 @@ def pretrain_loss(
     images = sample.images.to(device) * PIXEL_MAX
     flow_stage = config.sub_stage == "flow"
     fmap = model.fnet(normalise_images(images))
-    selection = select_mixed(
-        fmap.detach(),
+    selection = select_patches(
+        fmap,
         config.num_salient,
         config.num_random,
+        config.nms_radius,
+        model.config.patch_radius,
         generator,
-        SalientConfig(
-            num_patches=max(config.num_salient, 1),
-            nms_radius=config.nms_radius,
-            border=model.config.patch_radius,
-        ),
     )
     centres = selection.coords  # (N, M, 2)
     M = centres.shape[1]

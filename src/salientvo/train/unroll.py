@@ -24,7 +24,7 @@ from salientvo.geometry.lie import SE3
 from salientvo.geometry.reprojection import Edges, reproject_patches
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.network import SalientVONet
-from salientvo.nn.salient import SalientConfig, select_mixed
+from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
 from salientvo.optim.ba import bundle_adjust
 from salientvo.train.clips import TrainingClip
 from salientvo.train.config import PoseStageConfig
@@ -78,10 +78,11 @@ def select_patches(
     nms_radius: int,
     border: int,
     generator: torch.Generator,
-) -> torch.Tensor:
-    """Centres (N, M, 2) per frame: salient-pool + random (eq. 11; only random if 0 salient)."""
+) -> PatchSelection:
+    """Each frame's patch set: salient-pool + random centres (eq. 11; only random if 0
+    salient), the salient ones first."""
     config = SalientConfig(num_patches=max(num_salient, 1), nms_radius=nms_radius, border=border)
-    return select_mixed(fmap.detach(), num_salient, num_random, generator, config).coords
+    return select_mixed(fmap.detach(), num_salient, num_random, generator, config)
 
 
 def pose_unroll_loss(
@@ -99,7 +100,7 @@ def pose_unroll_loss(
     fmap, cmap = encoded.matching, encoded.context
     centres = select_patches(
         fmap, config.num_salient, config.num_random, config.nms_radius, net.patch_radius, generator
-    )
+    ).coords
     M = centres.shape[1]
     frame_of_patch = torch.arange(N, device=device).repeat_interleave(M)
     flat_centres = centres.reshape(N * M, 2)

@@ -13,6 +13,27 @@ import numpy as np
 
 from salientvo.geometry.trajectory import Trajectory
 
+#: resolution of the saved figures
+FIGURE_DPI = 110
+
+
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (imported when first plotting)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | os.PathLike[str]) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=FIGURE_DPI)
+    _pyplot().close(fig)
+    return path
+
 
 def plot_trajectory(
     estimate: Trajectory,
@@ -20,11 +41,7 @@ def plot_trajectory(
     reference: Trajectory | None = None,
     title: str = "",
 ) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     est = estimate.positions.numpy()
     fig, axes = plt.subplots(1, 2, figsize=(11, 5))
     views = (("top view", 0, 2, "x", "z"), ("side view", 2, 1, "z", "-y"))
@@ -43,11 +60,7 @@ def plot_trajectory(
     axes[0].legend(loc="best")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def write_ply(
@@ -89,10 +102,7 @@ def plot_patch_confidence(
 ) -> Path:
     """A frame (H, W, 3) uint8 with its patches (centres (M, 2) image pixels, squares of
     ``patch_px``) coloured by their confidence in [0, 1] (grey: no edge yet)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from matplotlib.patches import Rectangle
 
     h, w = image.shape[:2]
@@ -112,8 +122,4 @@ def plot_patch_confidence(
     ax.set_axis_off()
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

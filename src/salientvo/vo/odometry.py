@@ -156,8 +156,8 @@ class VisualOdometry:
         self.initialised = False
         self.count = 0
         self.image_size: tuple[int, int] | None = None
-        #: grey image of the last frame kept in the graph (for the static-start probe)
-        self.last_kept_grey: np.ndarray | None = None
+        #: the last frame kept in the graph (for the static-start probe)
+        self.last_kept_image: torch.Tensor | None = None
         self.dtype = torch.float32
         self.pending_static: list[tuple[int, float]] = []
         #: wall-clock seconds spent per stage (CPU timings; on CUDA without synchronisation)
@@ -192,8 +192,7 @@ class VisualOdometry:
         K = feature_intrinsics(torch.as_tensor(intrinsics, dtype=self.dtype))
         pose = self._predicted_pose(timestamp)
         inv_depth = self._initial_inv_depth(centres.shape[0])
-        grey = _grey(image)
-        probe = self._probe_motion(grey) if len(self.graph) and not self.initialised else None
+        probe = self._probe_motion(image) if len(self.graph) and not self.initialised else None
         if probe is not None and probe < self.config.static_flow:
             # Not enough motion yet: the frame stays out of the graph; its pose is set when
             # the next frame is kept (see _anchor_static_frames).
@@ -205,7 +204,7 @@ class VisualOdometry:
         self._append_frame(
             frame, timestamp, pose, K, centres, inv_depth, _colours_at(image, centres)
         )
-        self.last_kept_grey = grey
+        self.last_kept_image = image.clone()  # a caller may reuse its buffer
         self._anchor_static_frames(frame)
         self._add_edges()
         if not self.initialised and len(self.graph) >= self.config.init_frames:
@@ -409,7 +408,7 @@ class VisualOdometry:
             g.poses[i] = result.T_world_cam.data[i]
             g.inv_depth[i] = result.inv_depth[i * M : (i + 1) * M]
 
-    def _probe_motion(self, grey: np.ndarray) -> float | None:
+    def _probe_motion(self, image: torch.Tensor) -> float | None:
         """Median image motion (feature pixels) from the last kept frame to the new one,
         tracked with pyramidal Lucas-Kanade on corners of the kept frame (None when it has
         too few corners to tell).
@@ -417,9 +416,9 @@ class VisualOdometry:
         DPVO probes with the network's first δ; a network trained on poses alone has no
         reason to calibrate that δ (ours shrank to a tenth of the true motion within a few
         hundred steps), so the static start reads the images instead."""
-        prev = self.last_kept_grey
-        if prev is None or prev.shape != grey.shape:
+        if self.last_kept_image is None or self.last_kept_image.shape != image.shape:
             return None
+        prev, grey = _grey(self.last_kept_image), _grey(image)
         corners = cv2.goodFeaturesToTrack(
             prev, PROBE_CORNERS, PROBE_CORNER_QUALITY, PROBE_CORNER_DISTANCE_PX
         )
