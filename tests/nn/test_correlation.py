@@ -58,3 +58,35 @@ def test_patch_features_are_read_at_the_centres():
     fmap = torch.arange(2 * 3 * 6 * 7, dtype=torch.float32).reshape(2, 3, 6, 7)
     pf = C.patch_features(fmap, torch.tensor([1]), torch.tensor([[2.0, 3.0]]), 1)
     assert torch.equal(pf[0], fmap[1, :, 2:5, 1:4])
+
+
+def test_correlation_equals_brute_force_for_every_spread_of_the_patch_pixels():
+    """Edges are grouped by how far their pixels spread (region size): spreads 0 … 6
+    (0 … 4 through shared regions, wider pixel by pixel) all match the brute force."""
+    torch.manual_seed(1)
+    fmap = torch.randn(2, 4, 24, 24, dtype=torch.float64)
+    levels = (1,)
+    pyramid = C.feature_pyramid(fmap, levels)
+    centre = torch.tensor([[11.0, 12.0]])
+    pf = C.patch_features(fmap, torch.tensor([0]), centre, 1)
+    off = torch.stack(
+        torch.meshgrid(torch.arange(-1.0, 2), torch.arange(-1.0, 2), indexing="xy"), -1
+    )
+    stretch = torch.tensor([0.0, 0.4, 0.9, 1.4, 1.9, 2.4, 3.0], dtype=torch.float64)
+    coords = centre.double()[:, None, None] + 0.3 + stretch[:, None, None, None] * off[None]
+    base = torch.floor(coords).long().reshape(len(stretch), -1, 2)
+    spreads = (base.amax(1) - base.amin(1)).amax(1)
+    assert spreads.tolist() == [0, 1, 2, 3, 4, 5, 6]
+    patch = torch.zeros(len(stretch), dtype=torch.long)
+    target = torch.ones(len(stretch), dtype=torch.long)
+    got = C.correlate(pyramid, levels, pf, patch, target, coords, radius=3)
+    want = reference([fmap], levels, pf, patch, target, coords, 3)
+    torch.testing.assert_close(got, want, atol=1e-10, rtol=1e-10)
+    # Far outside the map (and partly outside: the region straddles the border).
+    far = C.correlate(pyramid, levels, pf, patch[:2], target[:2], coords[:2] + 40.0, radius=3)
+    assert torch.equal(far, torch.zeros_like(far))
+    edge = coords[:1] + torch.tensor([12.0, -12.0], dtype=torch.float64)
+    got = C.correlate(pyramid, levels, pf, patch[:1], target[:1], edge, radius=3)
+    want = reference([fmap], levels, pf, patch[:1], target[:1], edge, 3)
+    torch.testing.assert_close(got, want, atol=1e-10, rtol=1e-10)
+    assert bool((want == 0).any()) and bool((want != 0).any())

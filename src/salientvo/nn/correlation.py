@@ -3,7 +3,8 @@
 For an edge (patch k of frame i seen in frame j), every pixel p of the patch, reprojected
 to ``x_p`` in frame j, is correlated with frame j's matching features at ``x_p + (u, v)``
 for the integer offsets u, v ∈ [-r, r] (bilinear interpolation), at each pyramid level.
-Lookups outside the feature map read zeros.
+Lookups outside the feature map read zeros: each level is stored with a border of zeros
+one pixel wide, and every lookup outside the map is clamped onto that border.
 
 Bilinear interpolation is linear, so the (2r+1)² correlations of a pixel are bilinear
 combinations of its dot products with the (2r+2)² integer-grid features around
@@ -19,16 +20,30 @@ import torch.nn.functional as F
 EDGE_CHUNK = 1024
 
 
+#: width (pixels) of the zero border around each stored pyramid level
+ZERO_BORDER = 1
+
+
 def feature_pyramid(fmap: torch.Tensor, levels: tuple[int, ...]) -> list[torch.Tensor]:
     """Average-pooled copies of the 1/4-resolution map (N, C, H, W) for each factor s, stored
-    channels-last, (N, H/s, W/s, C) contiguous, so that gathering a pixel's feature vector
-    reads one contiguous row (the correlation is bound by these gathers)."""
+    channels-last with a zero border, (N, H/s + 2, W/s + 2, C) contiguous, so that gathering
+    a pixel's feature vector reads one contiguous row (the correlation is bound by these
+    gathers) and a lookup outside the map reads the border."""
     pooled = [fmap if s == 1 else F.avg_pool2d(fmap, s, stride=s) for s in levels]
-    return [p.permute(0, 2, 3, 1).contiguous() for p in pooled]
+    b = ZERO_BORDER
+    return [F.pad(p.permute(0, 2, 3, 1), (0, 0, b, b, b, b)).contiguous() for p in pooled]
+
+
+def _flat_index(level: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Flat index y·W + x into a stored level (zero border included) of the map pixels
+    (x, y); pixels outside the map are clamped onto the zero border."""
+    _, H, W, _ = level.shape
+    b = ZERO_BORDER
+    return (y + b).clamp(0, H - 1) * W + (x + b).clamp(0, W - 1)
 
 
 def _gather(level: torch.Tensor, target: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """Feature vectors (…, C) of the pixels ``index`` (E, …), flat y·W + x, of frames ``target``."""
+    """Feature vectors (…, C) of the stored pixels ``index`` (E, …) of frames ``target``."""
     N, H, W, C = level.shape
     flat_index = target.reshape(-1, *([1] * (index.ndim - 1))) * (H * W) + index
     rows = level.reshape(N * H * W, C).index_select(0, flat_index.reshape(-1))
@@ -59,8 +74,8 @@ def _bilinear_window(dots: torch.Tensor, frac: torch.Tensor, radius: int) -> tor
     fx = frac[..., 0, None, None]
     fy = frac[..., 1, None, None]
     # corr[v, u] at x + (u, v): interpolate between columns u, u+1, then rows v, v+1.
-    cols = dots[..., :-1] + fx * (dots[..., 1:] - dots[..., :-1])
-    return (cols[..., :-1, :] + fy * (cols[..., 1:, :] - cols[..., :-1, :])).flatten(-2)
+    cols = torch.lerp(dots[..., :-1], dots[..., 1:], fx)
+    return torch.lerp(cols[..., :-1, :], cols[..., 1:, :], fy).flatten(-2)
 
 
 def _level_correlation(
@@ -71,56 +86,83 @@ def _level_correlation(
     The K pixels of a patch reproject close together, so their (2r+2)² integer grids lie in
     one shared S×S region around the patch: its features are gathered once per edge, dotted
     with the K pixel features in one batched matrix product, and each pixel's grid is then
-    read out of the product. Edges whose pixels spread wider than the region are computed
-    pixel by pixel.
+    read out of the product. S = 2r+2 + the spread of the patch's pixels (the largest
+    difference of their integer coordinates), so edges are grouped by spread; edges whose
+    pixels spread wider than ``REGION_SLACK`` are computed pixel by pixel.
     """
-    _, H, W, _ = fmap.shape
     E, K, _ = coords.shape
-    G = 2 * radius + 2
     base = torch.floor(coords)
-    frac = coords - base
     ibase = base.long()
     lo = ibase.amin(dim=1)  # (E, 2)
     spread = (ibase.amax(dim=1) - lo).amax(dim=1)
-    S = G + int(min(int(spread.max()) if E else 0, 2 * REGION_SLACK))
-    fits = spread <= S - G
-    origin = lo - radius  # region's top-left (x, y)
-    offs = torch.arange(S, device=coords.device)
-    rx = origin[:, 0, None, None] + offs[None, None, :]  # (E, 1, S)
-    ry = origin[:, 1, None, None] + offs[None, :, None]  # (E, S, 1)
-    inside = ((rx >= 0) & (rx < W) & (ry >= 0) & (ry < H)).reshape(E, S * S)
-    index = (ry.clamp(0, H - 1) * W + rx.clamp(0, W - 1)).reshape(E, S * S)
-    region = _gather(fmap, target, index)  # (E, S², C); outside the map: clamped, masked below
-    dots = torch.bmm(feats, region.transpose(1, 2)) * inside[:, None, :]  # (E, K, S²)
-    # Each pixel's grid inside the region.
-    local = (ibase - lo[:, None, :]).clamp(0, S - G)  # (E, K, 2): grid start - region start
-    g = torch.arange(G, device=coords.device)
-    cell = (local[..., 1, None, None] + g[None, None, :, None]) * S + (
-        local[..., 0, None, None] + g[None, None, None, :]
-    )
-    picked = torch.gather(dots, 2, cell.reshape(E, K, G * G)).reshape(E, K, G, G)
-    out = _bilinear_window(picked, frac, radius)
-    if not bool(fits.all()):
-        wide = torch.nonzero(~fits).flatten()
+    out = coords.new_empty(E, K, (2 * radius + 1) ** 2)
+    for s in range(2 * REGION_SLACK + 1):
+        group = torch.nonzero(spread == s).flatten()
+        if group.numel():
+            out[group] = _region_correlation(
+                fmap,
+                feats[group],
+                target[group],
+                coords[group] - base[group],
+                ibase[group],
+                lo[group],
+                radius,
+                s,
+            )
+    wide = torch.nonzero(spread > 2 * REGION_SLACK).flatten()
+    if wide.numel():
         out[wide] = _pixelwise_correlation(fmap, feats[wide], target[wide], coords[wide], radius)
     return out
+
+
+def _region_correlation(
+    fmap: torch.Tensor,
+    feats: torch.Tensor,
+    target: torch.Tensor,
+    frac: torch.Tensor,
+    ibase: torch.Tensor,
+    lo: torch.Tensor,
+    radius: int,
+    spread: int,
+) -> torch.Tensor:
+    """Edges whose pixels' integer coordinates ``ibase`` (E, K, 2) lie within ``spread`` of
+    their minimum ``lo`` (E, 2): one shared region of S = 2r+2+spread pixels a side each."""
+    E, K, _ = ibase.shape
+    G = 2 * radius + 2
+    S = G + spread
+    N, H, W, C = fmap.shape
+    b = ZERO_BORDER
+    offs = torch.arange(S, device=ibase.device)
+    # Stored (bordered) rows and columns of the region, clamped onto the zero border; the
+    # flat index (frame, row, column) is summed from its small factors in one broadcast.
+    rows = (lo[:, 1, None] - radius + b + offs).clamp(0, H - 1) + target[:, None] * H  # (E, S)
+    cols = (lo[:, 0, None] - radius + b + offs).clamp(0, W - 1)  # (E, S)
+    index = (rows[:, :, None] * W + cols[:, None, :]).reshape(-1)
+    region = fmap.reshape(N * H * W, C).index_select(0, index).reshape(E, S * S, C)
+    dots = torch.bmm(feats, region.transpose(1, 2))  # (E, K, S²)
+    # Each pixel's grid inside the region: its start (grid start - region start, in
+    # [0, spread]) plus the grid's offsets.
+    local = ibase - lo[:, None, :]  # (E, K, 2)
+    start = local[..., 1] * S + local[..., 0]  # (E, K)
+    g = torch.arange(G, device=ibase.device)
+    grid = (g[:, None] * S + g[None, :]).reshape(-1)  # (G²,)
+    cell = start[..., None] + grid
+    picked = torch.gather(dots, 2, cell.reshape(E, K, G * G)).reshape(E, K, G, G)
+    return _bilinear_window(picked, frac, radius)
 
 
 def _pixelwise_correlation(
     fmap: torch.Tensor, feats: torch.Tensor, target: torch.Tensor, coords: torch.Tensor, radius: int
 ) -> torch.Tensor:
     """The same correlation, each pixel's (2r+2)² grid gathered on its own (slower)."""
-    _, H, W, _ = fmap.shape
     E, K, _ = coords.shape
     G = 2 * radius + 2
     base = torch.floor(coords)
     offs = torch.arange(-radius, radius + 2, device=coords.device)
     gx = base[..., 0].long()[..., None, None] + offs[None, None, None, :]
     gy = base[..., 1].long()[..., None, None] + offs[None, None, :, None]
-    inside = (gx >= 0) & (gx < W) & (gy >= 0) & (gy < H)
-    index = (gy.clamp(0, H - 1) * W + gx.clamp(0, W - 1)).reshape(E, K, G * G)
-    grid = _gather(fmap, target, index)  # (E, K, G², C)
-    dots = (grid * feats[:, :, None, :]).sum(-1).reshape(E, K, G, G) * inside
+    grid = _gather(fmap, target, _flat_index(fmap, gx, gy).reshape(E, K, G * G))  # (E, K, G², C)
+    dots = (grid * feats[:, :, None, :]).sum(-1).reshape(E, K, G, G)
     return _bilinear_window(dots, coords - base, radius)
 
 
@@ -136,8 +178,8 @@ def correlate(
     """Correlation features (E, L · P² · (2r+1)²) of E edges.
 
     Args:
-        pyramid: per level (N, H_l, W_l, C) matching features of all frames (from
-            :func:`feature_pyramid`).
+        pyramid: per level (N, H_l + 2, W_l + 2, C) matching features of all frames, with
+            their zero border (from :func:`feature_pyramid`).
         patch_feats: (M, C, P, P) features of the patches.
         patch, target: (E,) the patch and the target frame of each edge.
         coords: (E, P, P, 2) reprojected patch pixels in level-0 (1/4 resolution) pixels.
