@@ -5,6 +5,7 @@ import torch
 
 from salientvo.nn.salient import (
     SalientConfig,
+    box_sum_limit,
     salient_scores,
     select_mixed,
     select_random,
@@ -116,3 +117,29 @@ def test_random_and_mixed_selection_are_seeded():
     survivors = {tuple(c) for c in pool.coords[0, : int(pool.num_salient[0])].tolist()}
     assert all(tuple(c) in survivors for c in m.coords[0, :12].tolist())
     assert bool(torch.isnan(m.scores[0, 12:]).all())
+
+
+def _reference_scores(F: torch.Tensor) -> torch.Tensor:
+    """Eq. 1-3 in float64 by a log-sum-exp over explicit neighbourhoods."""
+    Fp = torch.relu(F.double())
+    H, W = Fp.shape[-2:]
+    padded = torch.nn.functional.pad(Fp, (1, 1, 1, 1), value=float("-inf"))
+    shifts = torch.stack(
+        [padded[:, :, dy : dy + H, dx : dx + W] for dy in range(3) for dx in range(3)], 2
+    )
+    alpha = torch.exp(Fp - torch.logsumexp(shifts, dim=2))
+    beta = Fp / (Fp.amax(dim=1, keepdim=True) + 1e-6)
+    return (alpha * beta).amax(dim=1)
+
+
+@pytest.mark.parametrize("peak", [8.0, 60.0, 300.0])
+def test_both_ways_of_computing_alpha_match_the_definition(peak):
+    """Below ``box_sum_limit`` (float32: 67) α comes from a box sum, above it from a
+    log-sum-exp: both equal the float64 definition."""
+    torch.manual_seed(0)
+    F = torch.randn(2, 6, 11, 13) * 3
+    F[1, 4, 5, 6] = peak
+    assert (peak <= box_sum_limit(torch.float32)) == (peak < 100)
+    torch.testing.assert_close(
+        salient_scores(F).double(), _reference_scores(F), rtol=1e-5, atol=1e-7
+    )

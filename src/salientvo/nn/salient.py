@@ -4,8 +4,10 @@ The map ``F`` (B, C, H, W) is first made non-negative (ReLU), as D2-Net's detect
 so that the channel ratio β is defined. For each pixel (m, n) and channel h:
 
 * ``α_{m,n,h} = exp(F_{m,n,h}) / Σ_{(m',n') ∈ N(m,n)} exp(F_{m',n',h})``, N the 3×3
-  neighbourhood within the map (a log-sum-exp over the neighbours: the local maximum is
-  subtracted, so no exponential overflows);
+  neighbourhood within the map. Computed stably: exp(F − max F) of the channel and a 3×3
+  box sum where no value can underflow (every channel's maximum below
+  :func:`box_sum_limit`, the usual case), else a log-sum-exp over the neighbours with the
+  local maximum subtracted; no exponential overflows either way;
 * ``β_{m,n,h} = F_{m,n,h} / (max_g F_{m,n,g} + ε)``;
 * ``s_{m,n} = max_h α_{m,n,h} β_{m,n,h}``.
 
@@ -23,6 +25,7 @@ Coordinates are (x, y) in feature-map pixels.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -30,6 +33,8 @@ import torch.nn.functional as F
 
 #: ε of the channel ratio β
 BETA_EPS = 1e-6
+#: headroom (in e-folds) kept above the smallest normal number by the box-sum path of α
+UNDERFLOW_HEADROOM = 20.0
 
 
 @dataclass(frozen=True)
@@ -57,20 +62,37 @@ class PatchSelection:
     shortfall: torch.Tensor
 
 
-def salient_scores(features: torch.Tensor) -> torch.Tensor:
-    """Eq. 1-3: the saliency map s (B, H, W) of features (B, C, H, W)."""
-    if features.ndim != 4:
-        raise ValueError(f"features must have shape (B, C, H, W), got {tuple(features.shape)}")
-    Fp = F.relu(features)
+def box_sum_limit(dtype: torch.dtype) -> float:
+    """Largest channel maximum for which exp(F − max) of a non-negative F stays a normal
+    number ``UNDERFLOW_HEADROOM`` e-folds above underflow (float32: 67)."""
+    return -math.log(torch.finfo(dtype).tiny) - UNDERFLOW_HEADROOM
+
+
+def _local_softmax(Fp: torch.Tensor) -> torch.Tensor:
+    """α (B, C, H, W): each value's softmax weight within its 3×3 neighbourhood, per channel,
+    of a non-negative map."""
     B, C, H, W = Fp.shape
+    peak = Fp.amax(dim=(2, 3), keepdim=True)
+    if bool((peak <= box_sum_limit(Fp.dtype)).all()):
+        e = torch.exp(Fp - peak)
+        # Zero padding: neighbours outside the map add nothing.
+        box = F.avg_pool2d(e, 3, stride=1, padding=1, count_include_pad=True) * 9.0
+        return e / box
     padded = F.pad(Fp, (1, 1, 1, 1), value=float("-inf"))
     # 3×3 neighbourhoods (B, C, 9, H, W); -inf outside the map adds nothing to the sum.
     neighbours = F.unfold(padded.reshape(B * C, 1, H + 2, W + 2), kernel_size=3).reshape(
         B, C, 9, H, W
     )
-    log_alpha = Fp - torch.logsumexp(neighbours, dim=2)
+    return torch.exp(Fp - torch.logsumexp(neighbours, dim=2))
+
+
+def salient_scores(features: torch.Tensor) -> torch.Tensor:
+    """Eq. 1-3: the saliency map s (B, H, W) of features (B, C, H, W)."""
+    if features.ndim != 4:
+        raise ValueError(f"features must have shape (B, C, H, W), got {tuple(features.shape)}")
+    Fp = F.relu(features)
     beta = Fp / (Fp.amax(dim=1, keepdim=True) + BETA_EPS)
-    return (torch.exp(log_alpha) * beta).amax(dim=1)
+    return (_local_softmax(Fp) * beta).amax(dim=1)
 
 
 def _cell_maxima(scores: torch.Tensor, cell: int, border: int) -> tuple[torch.Tensor, torch.Tensor]:
