@@ -64,13 +64,19 @@ class Encoder(nn.Module):
             ResidualBlock(2 * width, 2 * width, norm),
         )
         self.head = nn.Conv2d(2 * width, out_channels, 1)
+        # Channels-last convolutions are about twice as fast on CPUs (oneDNN) but PyTorch's
+        # channels-last instance normalisation is slower than the whole gain, so only the
+        # encoder without normalisation runs channels-last (the same values to rounding).
+        self.channels_last = norm == "none"
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
                 nn.init.zeros_(m.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.stage2(self.stage1(self.stem(x))))
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.head(self.stage2(self.stage1(self.stem(x)))).contiguous()
 
 
 def matching_encoder(config: NetworkConfig) -> Encoder:
