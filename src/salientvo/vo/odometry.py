@@ -433,32 +433,38 @@ class VisualOdometry:
         shift = np.linalg.norm((moved - corners).reshape(-1, 2)[ok], axis=1)
         return float(np.median(shift)) / FEATURE_STRIDE
 
-    def _flow_magnitude(self, i: int, j: int) -> float:
-        """Mean flow of frame i's patches into frame j (feature pixels), DPVO's mix of the
-        full flow and the flow with the rotation removed."""
-        g = self.graph
+    def _keyframe_motion(self, k: int) -> float:
+        """DPVO's keyframe test: the mean flow (feature pixels) of frame k-1's patches into
+        frame k+1 and of k+1's into k-1, a mix of the full flow and the flow with the
+        rotation removed. One reprojection: the rotation-free flows go into two extra
+        frames, the target's position with the source's orientation."""
         T, centres, inv_depth, K, _, M = self._state()
-        src = torch.full((M,), i, dtype=torch.long)
-        patch = i * M + torch.arange(M)
-        full = reproject_patches(
-            T, K, centres, inv_depth, Edges(src, torch.full_like(src, j), patch), radius=0
+        a, b, n = k - 1, k + 1, len(T)
+        data = T.data
+        extra = torch.stack(
+            [torch.cat([data[b, :3], data[a, 3:]]), torch.cat([data[a, :3], data[b, 3:]])]
         )
-        Tt = T.data.clone()
-        Tt[j, 3:] = Tt[i, 3:]  # same orientation as frame i: translation-only flow
-        tonly = reproject_patches(
-            SE3(Tt), K, centres, inv_depth, Edges(src, torch.full_like(src, j), patch), radius=0
+        src = torch.tensor([a, b, a, b]).repeat_interleave(M)
+        tgt = torch.tensor([b, a, n, n + 1]).repeat_interleave(M)
+        patch = src * M + torch.arange(M).repeat(4)
+        moved = reproject_patches(
+            SE3(torch.cat([data, extra])),
+            torch.cat([K, K[[b, a]]]),
+            centres,
+            inv_depth,
+            Edges(src, tgt, patch),
+            radius=0,
         )
-        base = g.centres[i]
-        flow = KEYFRAME_FLOW_BETA * (full.coords[:, 0] - base).norm(dim=-1)
-        flow = flow + (1 - KEYFRAME_FLOW_BETA) * (tonly.coords[:, 0] - base).norm(dim=-1)
-        return float(flow.mean())
+        flow = (moved.coords[:, 0] - centres[patch]).norm(dim=-1).reshape(4, M).mean(dim=1)
+        full, rotation_free = 0.5 * (flow[0] + flow[1]), 0.5 * (flow[2] + flow[3])
+        return float(KEYFRAME_FLOW_BETA * full + (1 - KEYFRAME_FLOW_BETA) * rotation_free)
 
     def _remove_keyframe(self) -> None:
         g = self.graph
         k = len(g) - self.config.keyframe_index - 1
         if k < 1 or k + 1 >= len(g):
             return
-        motion = 0.5 * (self._flow_magnitude(k - 1, k + 1) + self._flow_magnitude(k + 1, k - 1))
+        motion = self._keyframe_motion(k)
         if motion >= self.config.keyframe_threshold:
             return
         relative = SE3(g.poses[k - 1]).inv().compose(SE3(g.poses[k]))
