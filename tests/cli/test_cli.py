@@ -1,3 +1,4 @@
+import os
 import platform
 import subprocess
 import sys
@@ -46,3 +47,15 @@ def test_allocator_tuning_applies_on_glibc():
         assert applied
     else:
         assert not applied
+
+
+def test_deterministic_algorithms_are_switched_on_for_cuda_only(monkeypatch):
+    from salientvo.cli import runtime
+
+    calls = []
+    monkeypatch.setattr(runtime.torch, "use_deterministic_algorithms", calls.append)
+    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG", raising=False)
+    assert runtime.deterministic_cuda("cpu") is False and calls == []
+    assert "CUBLAS_WORKSPACE_CONFIG" not in os.environ
+    assert runtime.deterministic_cuda("cuda:0") is True and calls == [True]
+    assert os.environ["CUBLAS_WORKSPACE_CONFIG"] == runtime.CUBLAS_WORKSPACE

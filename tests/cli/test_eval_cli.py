@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from salientvo.cli.main import main
 from salientvo.eval.splits import OIVIO_SEQUENCES, TUM_SEQUENCES
@@ -128,20 +129,14 @@ def test_oivio_positions_are_scored_by_ate_only(tmp_path, capsys):
     assert ", ".join(OIVIO_SEQUENCES[2:]) in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(
-    ("extra", "message"),
-    [
-        (["--split", "paper", "--stride", "3"], "--stride 3 conflicts with --split paper"),
-        (["--trials", "0"], "--trials and --stride must be positive"),
-    ],
-)
-def test_argument_errors_are_one_line(tmp_path, capsys, extra, message):
-    root = write_euroc_sequence(tmp_path / "clip")
-    assert main(eval_args("euroc", root, tmp_path / "o", *extra)) == 2
-    err = capsys.readouterr().err
-    assert message in err and len(err.strip().splitlines()) == 1
-
-
-def test_the_paper_split_has_no_kitti_protocol(tmp_path, capsys):
-    assert main(eval_args("kitti", tmp_path, tmp_path / "o", "--split", "paper")) == 2
-    assert "the paper split has no kitti protocol" in capsys.readouterr().err
+def test_a_precision_or_device_the_machine_lacks_is_one_clear_error(tmp_path, capsys):
+    seq = write_tum_sequence(tmp_path / "rgbd_dataset_freiburg1_xyz")
+    cases = [(["--precision", "float16"], "precision float16 needs a CUDA device")]
+    if not torch.cuda.is_available():
+        cases.append((["--device", "cuda"], "no CUDA device is available"))
+    for extra, message in cases:
+        out = tmp_path / "results"
+        assert main(eval_args("tum", seq, out, *extra)) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("salientvo eval: error: ") and message in err, err
+        assert "Traceback" not in err and not out.exists()

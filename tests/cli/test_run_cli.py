@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.geometry.trajectory import Trajectory
@@ -74,6 +75,17 @@ def test_two_runs_give_identical_files_and_stride_is_reported(sequence, tmp_path
     c = run_cli(*args, "--out", tmp_path / "c.txt", "--stride", 2)
     assert c.returncode == 0 and "--stride 2: every 2-th" in c.stdout
     assert len(Trajectory.load_tum(tmp_path / "c.txt")) == FRAMES // 2
+
+
+def test_bfloat16_runs_on_the_cpu(sequence, tmp_path):
+    args = ["--images", sequence / "image_left", "--calib", sequence / "calib.txt", "--fps", 10]
+    a = run_cli(*args, "--out", tmp_path / "f32.txt")
+    b = run_cli(*args, "--out", tmp_path / "bf16.txt", "--precision", "bfloat16")
+    assert a.returncode == 0 and b.returncode == 0, b.stderr
+    full = Trajectory.load_tum(tmp_path / "f32.txt").T_world_cam.translation
+    half = Trajectory.load_tum(tmp_path / "bf16.txt").T_world_cam.translation
+    assert len(half) == FRAMES and bool(torch.isfinite(half).all())
+    assert not torch.equal(full, half)  # the network really ran in bfloat16
 
 
 def test_weights_from_a_file(sequence, tmp_path):
@@ -178,6 +190,10 @@ def test_bad_inputs_give_one_clear_line_and_a_nonzero_exit(sequence, tmp_path):
         (
             ["--images", images, "--calib", calib, "--weights", tmp_path / "bad.safetensors"],
             "not a readable safetensors",
+        ),
+        (
+            ["--images", images, "--calib", calib, "--precision", "float16"],
+            "precision float16 needs a CUDA device",
         ),
     ]
     for args, message in cases:

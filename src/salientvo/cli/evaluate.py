@@ -19,11 +19,15 @@ import argparse
 import sys
 from pathlib import Path
 
+import torch
+
+from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
 from salientvo.eval.benchmark import EvalConfig, Method, RunRecord, run_benchmark, score_results
 from salientvo.eval.datasets import Dataset, find_sequences, sequence_folders
 from salientvo.eval.splits import SPLITS, DatasetProtocol, SplitError, protocol
 from salientvo.models import shipped_weights
+from salientvo.nn.precision import Precision
 from salientvo.vo.config import PRESETS
 from salientvo.vo.factory import PRESET_NETWORKS, RANDOM_WEIGHTS_WARNING
 
@@ -69,6 +73,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
+    p.add_argument(
+        "--precision",
+        choices=[p.value for p in Precision],
+        default=Precision.FLOAT32.value,
+        help="the network's arithmetic (float16: CUDA only)",
+    )
     p.add_argument("--out", required=True, type=Path, help="results folder")
     p.set_defaults(handler=main)
 
@@ -122,6 +132,7 @@ def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> Eva
         "stride": _stride(args, split),
         "seed": args.seed,
         "device": args.device,
+        "precision": args.precision,
         "method": args.method,
         "dataset": args.dataset,
     }
@@ -152,9 +163,13 @@ def main(args: argparse.Namespace) -> int:
         split = protocol(args.split, args.dataset) if args.split else None
         config = build_config(args, split)
         sequences = _sequences(args, split)
-    except (UsageError, SplitError, DatasetFormatError) as exc:
+    except (UsageError, SplitError, DatasetFormatError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
+    if config.device.startswith("cuda") and not torch.cuda.is_available():
+        print(f"{PROG}: error: --device cuda: no CUDA device is available", file=sys.stderr)
+        return 2
+    deterministic_cuda(config.device)
     if config.method == Method.ODOMETRY and args.weights is None:
         shipped = shipped_weights(PRESET_NETWORKS[config.preset])
         print(

@@ -17,9 +17,10 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.folder import CameraInput, InputError, read_calibration
 from salientvo.geometry.trajectory import TUMWriter
-from salientvo.nn.network import WeightsError
+from salientvo.nn.precision import Precision
 from salientvo.vo.config import PRESETS, PatchSelectionMode
 from salientvo.vo.factory import PRESET_NETWORKS, RANDOM_WEIGHTS_WARNING, build_odometry
 
@@ -54,6 +55,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument(
+        "--precision",
+        choices=[p.value for p in Precision],
+        default=Precision.FLOAT32.value,
+        help="the network's arithmetic (float16: CUDA only; the geometry stays float32)",
+    )
     p.add_argument("--plot", type=Path, default=None, help="also draw the trajectory (PNG)")
     p.add_argument(
         "--save-ply", type=Path, default=None, help="also write the patch point cloud (PLY)"
@@ -82,6 +89,7 @@ def main(args: argparse.Namespace) -> int:
         return _error(str(exc))
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         return _error("--device cuda: no CUDA device is available")
+    deterministic_cuda(args.device)
     config = replace(
         PRESETS[args.preset],
         seed=args.seed,
@@ -95,8 +103,9 @@ def main(args: argparse.Namespace) -> int:
             device=args.device,
             network_if_random=PRESET_NETWORKS[args.preset],
             on_final_pose=lambda _f, t, pose: writer.append(t, pose),
+            precision=Precision(args.precision),
         )
-    except WeightsError as exc:
+    except ValueError as exc:  # a WeightsError, or a precision the device cannot run
         writer.close()
         return _error(str(exc))
     if setup.random_weights:

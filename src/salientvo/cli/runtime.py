@@ -4,13 +4,19 @@ glibc's malloc returns large freed blocks to the operating system and faults fre
 in on the next allocation. PyTorch's CPU kernels allocate megabyte-sized temporaries on
 every call, so with the default settings the BA runs up to 2× slower on the CPU. The CLI
 raises glibc's trim and mmap thresholds once at start-up; libraries are left alone.
+
+On CUDA, the tools run under ``torch.use_deterministic_algorithms(True)``, so that the same
+input gives the same trajectory there too (:func:`deterministic_cuda`).
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import sys
+
+import torch
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -35,3 +41,18 @@ def tune_allocator() -> bool:
     ok_trim = mallopt(_M_TRIM_THRESHOLD, MALLOC_RETAIN_BYTES) == 1
     ok_mmap = mallopt(_M_MMAP_THRESHOLD, MALLOC_RETAIN_BYTES // 32) == 1
     return ok_trim and ok_mmap
+
+
+#: cuBLAS's setting for reproducible results (read when CUDA starts; see the PyTorch notes
+#: on reproducibility)
+CUBLAS_WORKSPACE = ":4096:8"
+
+
+def deterministic_cuda(device: str) -> bool:
+    """On a CUDA device: deterministic algorithms for the rest of the process (and cuBLAS's
+    workspace setting, unless the environment sets one). Return whether they were applied."""
+    if not device.startswith("cuda"):
+        return False
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", CUBLAS_WORKSPACE)
+    torch.use_deterministic_algorithms(True)
+    return True

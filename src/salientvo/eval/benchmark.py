@@ -55,6 +55,7 @@ from salientvo.geometry.metrics import (
     relative_pose_error,
 )
 from salientvo.geometry.trajectory import Trajectory, TUMWriter, atomic_write_text
+from salientvo.nn.precision import Precision, check_precision
 from salientvo.vo.config import PRESETS, PatchSelectionMode, VOConfig
 from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
 
@@ -104,9 +105,12 @@ class EvalConfig:
     removal_window: int | None = None
     #: EuRoC: camera ground truth (T_BS applied) or, as DPVO, the body's
     camera_ground_truth: bool = True
+    #: the network's arithmetic (a :class:`Precision` value)
+    precision: str = Precision.FLOAT32.value
 
     def __post_init__(self) -> None:
         Method(self.method)  # raises ValueError for an unknown method
+        check_precision(Precision(self.precision), torch.device(self.device))
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}")
         if self.trials < 1 or self.stride < 1:
@@ -177,6 +181,7 @@ def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter
         device=config.device,
         network_if_random=PRESET_NETWORKS[config.preset],
         on_final_pose=lambda _f, t, pose: writer.append(t, pose),
+        precision=Precision(config.precision),
     )
     prepare = FramePreparer(seq.calibration)
     transform = config.frames

@@ -71,6 +71,7 @@ REGION_SLACK = 2
 
 def _bilinear_window(dots: torch.Tensor, frac: torch.Tensor, radius: int) -> torch.Tensor:
     """(…, G, G) integer-grid dot products → (…, (2r+1)²) bilinear correlations."""
+    frac = frac.to(dots.dtype)  # lerp's weight: the dots' dtype (lower under autocast)
     fx = frac[..., 0, None, None]
     fy = frac[..., 1, None, None]
     # corr[v, u] at x + (u, v): interpolate between columns u, u+1, then rows v, v+1.
@@ -108,10 +109,12 @@ def _level_correlation(
                 lo[group],
                 radius,
                 s,
-            )
+            ).to(out.dtype)
     wide = torch.nonzero(spread > 2 * REGION_SLACK).flatten()
     if wide.numel():
-        out[wide] = _pixelwise_correlation(fmap, feats[wide], target[wide], coords[wide], radius)
+        out[wide] = _pixelwise_correlation(
+            fmap, feats[wide], target[wide], coords[wide], radius
+        ).to(out.dtype)
     return out
 
 

@@ -47,15 +47,16 @@ class SoftAggregate(nn.Module):
 
     def forward(self, x: torch.Tensor, keys: torch.Tensor) -> torch.Tensor:
         group, count = group_index(keys)
+        # The softmax in float32 at least (the layers may run lower under autocast).
         logits = self.g(x)
+        wide = torch.promote_types(logits.dtype, torch.float32)
+        logits = logits.to(wide)
         expanded = group[:, None].expand_as(logits)
-        peak = torch.full((count, x.shape[1]), float("-inf"), dtype=x.dtype, device=x.device)
+        peak = torch.full((count, x.shape[1]), float("-inf"), dtype=logits.dtype, device=x.device)
         peak = peak.scatter_reduce(0, expanded, logits, reduce="amax", include_self=True)
         w = torch.exp(logits - peak[group])
-        total = torch.zeros(count, x.shape[1], dtype=x.dtype, device=x.device).scatter_add(
-            0, expanded, w
-        )
-        mean = torch.zeros_like(total).scatter_add(0, expanded, self.f(x) * w) / total
+        total = torch.zeros_like(peak).scatter_add(0, expanded, w)
+        mean = torch.zeros_like(total).scatter_add(0, expanded, self.f(x).to(wide) * w) / total
         return self.h(mean)[group]
 
 

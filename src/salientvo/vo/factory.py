@@ -12,6 +12,7 @@ from salientvo.geometry.lie import SE3
 from salientvo.models import shipped_weights
 from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.nn.network import load_weights, random_network
+from salientvo.nn.precision import Precision
 from salientvo.vo.config import PatchSelectionMode, VOConfig
 from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import NetworkPredictor
@@ -38,7 +39,12 @@ def build_odometry(
     device: torch.device | str = "cpu",
     network_if_random: NetworkConfig = CPU_NETWORK,
     on_final_pose: Callable[[int, float, SE3], None] | None = None,
+    precision: Precision = Precision.FLOAT32,
 ) -> OdometrySetup:
+    """The odometry for a preset's config with these weights (None: the shipped model of
+    ``network_if_random``'s architecture, else a seeded random network) on ``device``.
+    ``precision`` other than float32 runs the network under autocast (float16: CUDA only;
+    ValueError otherwise)."""
     if weights is None:
         weights = shipped_weights(network_if_random)
     if weights is None:
@@ -52,6 +58,7 @@ def build_odometry(
         config.patches_per_frame,
         salient=config.selection is PatchSelectionMode.SALIENT,
         nms_radius=config.nms_radius,
+        precision=precision,
     )
     return OdometrySetup(
         VisualOdometry(predictor, config, on_final_pose=on_final_pose), label, random_weights

@@ -22,6 +22,7 @@ import torch
 from salientvo.nn.config import FEATURE_STRIDE
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.network import SalientVONet
+from salientvo.nn.precision import Precision, check_precision, network_precision
 from salientvo.nn.salient import SalientConfig, select_random, select_salient
 
 #: image pixel u ↔ feature coordinate (u − IMAGE_TO_FEATURE_OFFSET) / FEATURE_STRIDE
@@ -93,9 +94,17 @@ class NetworkPredictor:
     """The paper's predictor: encoders, salient (or random) patches, correlation, update."""
 
     def __init__(
-        self, network: SalientVONet, num_patches: int, salient: bool, nms_radius: int
+        self,
+        network: SalientVONet,
+        num_patches: int,
+        salient: bool,
+        nms_radius: int,
+        precision: Precision = Precision.FLOAT32,
     ) -> None:
         self.network = network.eval()
+        self.device = next(network.parameters()).device
+        check_precision(precision, self.device)
+        self.precision = precision
         self.config = network.config
         self.hidden_dim = network.config.context_dim
         self.patch_radius = network.config.patch_radius
@@ -113,11 +122,12 @@ class NetworkPredictor:
     def add_frame(
         self, frame_id: int, image: torch.Tensor, generator: torch.Generator
     ) -> torch.Tensor:
-        device = next(self.network.parameters()).device
-        encoded = self.network.encode(image[None].to(device))
+        device = self.device
+        with network_precision(self.precision, device):
+            encoded = self.network.encode(image[None].to(device))
         fmap, cmap = encoded.matching, encoded.context
         if self.salient:
-            selection = select_salient(fmap, self.salient_config)
+            selection = select_salient(fmap.float(), self.salient_config)
         else:
             selection = select_random(
                 tuple(fmap.shape[:1] + fmap.shape[2:]),
@@ -140,7 +150,7 @@ class NetworkPredictor:
 
     @torch.no_grad()
     def predict(self, request: FlowRequest) -> FlowPrediction:
-        device = next(self.network.parameters()).device
+        device = self.device
         if request.coords.device != device:
             request = FlowRequest(
                 request.frame_ids,
@@ -159,26 +169,29 @@ class NetworkPredictor:
         patches = torch.cat([f.patches for f in frames])
         context = torch.cat([f.context for f in frames])
         tic = time.perf_counter()
-        corr = correlate(
-            pyramid,
-            self.config.corr_levels,
-            patches,
-            request.patch,
-            request.target,
-            request.coords,
-            self.config.corr_radius,
-        )
-        toc = time.perf_counter()
-        out = self.network.update(
-            request.hidden,
-            context[request.patch],
-            corr,
-            request.source,
-            request.target,
-            request.patch,
-        )
+        with network_precision(self.precision, device):
+            corr = correlate(
+                pyramid,
+                self.config.corr_levels,
+                patches,
+                request.patch,
+                request.target,
+                request.coords,
+                self.config.corr_radius,
+            )
+            toc = time.perf_counter()
+            out = self.network.update(
+                request.hidden,
+                context[request.patch],
+                corr,
+                request.source,
+                request.target,
+                request.patch,
+            )
         self.stage_seconds["correlation"] += toc - tic
         self.stage_seconds["update operator"] += time.perf_counter() - toc
         return FlowPrediction(
-            delta=out.delta.cpu(), weight=out.weight.cpu(), hidden=out.hidden.cpu()
+            delta=out.delta.float().cpu(),
+            weight=out.weight.float().cpu(),
+            hidden=out.hidden.float().cpu(),
         )

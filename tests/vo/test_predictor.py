@@ -1,0 +1,60 @@
+"""The network predictor's precision option (bfloat16 runs on any CPU; float16 needs CUDA)."""
+
+import pytest
+import torch
+
+from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
+from salientvo.data.tartanair import read_tartanair
+from salientvo.models import shipped_weights
+from salientvo.nn.config import CPU_NETWORK
+from salientvo.nn.network import load_weights
+from salientvo.nn.precision import Precision
+from salientvo.vo.predictor import FlowRequest, NetworkPredictor
+
+M = 24
+
+
+def _predict(network, images, precision: Precision, salient: bool):
+    predictor = NetworkPredictor(network, M, salient=salient, nms_radius=1, precision=precision)
+    generator = torch.Generator().manual_seed(0)
+    centres = torch.cat([predictor.add_frame(i, im, generator) for i, im in enumerate(images)])
+    source = torch.tensor([0] * M + [1] * M)
+    target = 1 - source
+    patch = source * M + torch.arange(M).repeat(2)
+    grid = torch.arange(-1.0, 2.0)
+    offsets = torch.stack(torch.meshgrid(grid, grid, indexing="xy"), -1)
+    coords = centres[patch][:, None, None] + offsets + 0.3
+    hidden = torch.zeros(2 * M, network.config.context_dim)
+    request = FlowRequest((0, 1), M, source, target, patch, coords, hidden)
+    return centres, predictor.predict(request)
+
+
+def test_bfloat16_predictions_are_float32_and_close_to_the_float32_ones(tmp_path):
+    render_sequence(SynthConfig(frames=3, seed=1, width=320, height=240), tmp_path / "seq")
+    seq = read_tartanair(tmp_path / "seq")
+    images = [torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous() for i in (0, 2)]
+    network = load_weights(shipped_weights(CPU_NETWORK))
+    # Random patches (the same generator): the same centres, so the flows compare.
+    centres32, full = _predict(network, images, Precision.FLOAT32, salient=False)
+    centres16, half = _predict(network, images, Precision.BFLOAT16, salient=False)
+    assert torch.equal(centres32, centres16)
+    for name in ("delta", "weight", "hidden"):
+        assert getattr(half, name).dtype == torch.float32
+    assert not torch.equal(full.delta, half.delta)
+    # bfloat16 features are ~1 % off (8-bit mantissa through 10 convolutions); most edges'
+    # flow moves by hundredths of a pixel, a few (measured: 10 %) by up to about a pixel.
+    error = (full.delta - half.delta).abs()
+    assert float(error.median()) < 0.05
+    assert float((error < 0.5).float().mean()) > 0.8
+    assert float((full.weight - half.weight).abs().median()) < 0.02
+    # Salient patches: near-ties of the score may swap, most centres stay.
+    salient32, _ = _predict(network, images, Precision.FLOAT32, salient=True)
+    salient16, _ = _predict(network, images, Precision.BFLOAT16, salient=True)
+    same = (salient32[:, None] == salient16[None]).all(-1).any(1)
+    assert float(same.float().mean()) > 0.8
+
+
+def test_float16_on_a_cpu_is_refused():
+    network = load_weights(shipped_weights(CPU_NETWORK))
+    with pytest.raises(ValueError, match="float16 needs a CUDA device"):
+        NetworkPredictor(network, M, salient=True, nms_radius=1, precision=Precision.FLOAT16)
