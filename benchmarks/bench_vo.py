@@ -28,6 +28,7 @@ import torch
 from salientvo.cli.runtime import tune_allocator
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
+from salientvo.nn.precision import Precision
 from salientvo.vo.config import PRESETS
 from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
 
@@ -48,12 +49,20 @@ def rss_mib() -> float:
     return float("nan")
 
 
-def track(folder: Path, preset: str, frames: int, report_memory_every: int = 0):
+def track(
+    folder: Path,
+    preset: str,
+    frames: int,
+    report_memory_every: int = 0,
+    precision: Precision = Precision.FLOAT32,
+):
     seq = read_tartanair(folder)
     # static_flow 0: a random network's flow says nothing about motion, so no frame is
     # skipped as static and every frame costs a full update.
     config = replace(PRESETS[preset], seed=0, static_flow=0.0)
-    setup = build_odometry(config, None, network_if_random=PRESET_NETWORKS[preset])
+    setup = build_odometry(
+        config, None, network_if_random=PRESET_NETWORKS[preset], precision=precision
+    )
     vo = setup.odometry
     K = torch.tensor(seq.calibration.intrinsics)
     images = [

@@ -61,8 +61,9 @@ def test_patch_features_are_read_at_the_centres():
 
 
 def test_correlation_equals_brute_force_for_every_spread_of_the_patch_pixels():
-    """Edges are grouped by how far their pixels spread (region size): spreads 0 … 6
-    (0 … 4 through shared regions, wider pixel by pixel) all match the brute force."""
+    """Edges are grouped by how far their pixels spread (region size): exact regions for
+    spreads 0 … 4, rounded-up regions for 5 … 16, pixel by pixel beyond (20): all match the
+    brute force."""
     torch.manual_seed(1)
     fmap = torch.randn(2, 4, 24, 24, dtype=torch.float64)
     levels = (1,)
@@ -72,11 +73,13 @@ def test_correlation_equals_brute_force_for_every_spread_of_the_patch_pixels():
     off = torch.stack(
         torch.meshgrid(torch.arange(-1.0, 2), torch.arange(-1.0, 2), indexing="xy"), -1
     )
-    stretch = torch.tensor([0.0, 0.4, 0.9, 1.4, 1.9, 2.4, 3.0], dtype=torch.float64)
+    stretch = torch.tensor(
+        [0.0, 0.4, 0.9, 1.4, 1.9, 2.4, 3.0, 3.4, 5.9, 8.0, 10.0], dtype=torch.float64
+    )
     coords = centre.double()[:, None, None] + 0.3 + stretch[:, None, None, None] * off[None]
     base = torch.floor(coords).long().reshape(len(stretch), -1, 2)
     spreads = (base.amax(1) - base.amin(1)).amax(1)
-    assert spreads.tolist() == [0, 1, 2, 3, 4, 5, 6]
+    assert spreads.tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 12, 16, 20]
     patch = torch.zeros(len(stretch), dtype=torch.long)
     target = torch.ones(len(stretch), dtype=torch.long)
     got = C.correlate(pyramid, levels, pf, patch, target, coords, radius=3)

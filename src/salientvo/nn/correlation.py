@@ -13,11 +13,13 @@ combinations of its dot products with the (2r+2)² integer-grid features around
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
 #: edges processed at once (bounds the memory of the gathered features)
-EDGE_CHUNK = 1024
+EDGE_CHUNK = 2048
 
 
 #: width (pixels) of the zero border around each stored pyramid level
@@ -65,8 +67,9 @@ def patch_features(
     return picked.permute(0, 3, 1, 2).contiguous()
 
 
-#: extra margin (pixels) of the shared region for the spread of a patch's reprojected pixels
-REGION_SLACK = 2
+#: the region sizes edges are grouped by, as bounds of the spread of their pixels: exact
+#: for the small spreads of most edges, coarser beyond
+SPREAD_BUCKETS = (0, 1, 2, 3, 4, 6, 8, 12, 16)
 
 
 def _bilinear_window(dots: torch.Tensor, frac: torch.Tensor, radius: int) -> torch.Tensor:
@@ -88,19 +91,31 @@ def _level_correlation(
     one shared S×S region around the patch: its features are gathered once per edge, dotted
     with the K pixel features in one batched matrix product, and each pixel's grid is then
     read out of the product. S = 2r+2 + the spread of the patch's pixels (the largest
-    difference of their integer coordinates), so edges are grouped by spread; edges whose
-    pixels spread wider than ``REGION_SLACK`` are computed pixel by pixel.
+    difference of their integer coordinates), rounded up to one of ``SPREAD_BUCKETS``, so
+    edges are grouped by it. Where a region would hold more pixels than the K grids
+    together (S² > K·(2r+2)²), the edge is computed pixel by pixel.
     """
     E, K, _ = coords.shape
+    G = 2 * radius + 2
     base = torch.floor(coords)
     ibase = base.long()
-    lo = ibase.amin(dim=1)  # (E, 2)
-    spread = (ibase.amax(dim=1) - lo).amax(dim=1)
+    # Floor is monotonic: the floor of the extremes (float reductions are the fast ones).
+    lo = torch.floor(coords.amin(dim=1)).long()  # (E, 2)
+    spread = (torch.floor(coords.amax(dim=1)).long() - lo).amax(dim=1)
+    region_limit = math.isqrt(K * G * G) - G
+    bounds = [b for b in SPREAD_BUCKETS if b <= region_limit]
+    bucket = torch.bucketize(spread, torch.tensor(bounds, device=coords.device))
+    order = torch.argsort(bucket, stable=True)
+    counts = torch.bincount(bucket, minlength=len(bounds) + 1).tolist()
     out = coords.new_empty(E, K, (2 * radius + 1) ** 2)
-    for s in range(2 * REGION_SLACK + 1):
-        group = torch.nonzero(spread == s).flatten()
-        if group.numel():
-            out[group] = _region_correlation(
+    start = 0
+    for i, count in enumerate(counts):
+        if count == 0:
+            continue
+        group = order[start : start + count]
+        start += count
+        if i < len(bounds):
+            result = _region_correlation(
                 fmap,
                 feats[group],
                 target[group],
@@ -108,13 +123,13 @@ def _level_correlation(
                 ibase[group],
                 lo[group],
                 radius,
-                s,
-            ).to(out.dtype)
-    wide = torch.nonzero(spread > 2 * REGION_SLACK).flatten()
-    if wide.numel():
-        out[wide] = _pixelwise_correlation(
-            fmap, feats[wide], target[wide], coords[wide], radius
-        ).to(out.dtype)
+                bounds[i],
+            )
+        else:
+            result = _pixelwise_correlation(
+                fmap, feats[group], target[group], coords[group], radius
+            )
+        out[group] = result.to(out.dtype)
     return out
 
 
@@ -164,8 +179,9 @@ def _pixelwise_correlation(
     offs = torch.arange(-radius, radius + 2, device=coords.device)
     gx = base[..., 0].long()[..., None, None] + offs[None, None, None, :]
     gy = base[..., 1].long()[..., None, None] + offs[None, None, :, None]
-    grid = _gather(fmap, target, _flat_index(fmap, gx, gy).reshape(E, K, G * G))  # (E, K, G², C)
-    dots = (grid * feats[:, :, None, :]).sum(-1).reshape(E, K, G, G)
+    index = _flat_index(fmap, gx, gy).reshape(E * K, G * G)
+    grid = _gather(fmap, target.repeat_interleave(K), index)  # (E·K, G², C)
+    dots = torch.bmm(grid, feats.reshape(E * K, -1, 1)).reshape(E, K, G, G)
     return _bilinear_window(dots, coords - base, radius)
 
 
