@@ -1,31 +1,37 @@
 """Speed of the online odometry: frames per second and time per stage, per preset.
 
-    python benchmarks/bench_vo.py [--frames 60] [--long 0]
+    python benchmarks/bench_vo.py [--frames 200] [--long 0] [--device cpu] [--precision float32]
+                                  [--sizes 320x240,640x480] [--presets cpu,paper] [--twice]
 
 For each (preset, resolution), a seeded synthetic sequence (room, walking) is rendered
-once and tracked with the preset's network at a seeded random initialisation (no trained
-weights exist yet; the work per frame does not depend on the weights, except that keyframe
-removal, which follows the predicted motion, changes how many frames stay in the graph).
-Reported: frames per second, milliseconds per frame for each stage, the mean number of
-active edges, and the process's peak resident memory. ``--long N`` additionally tracks an
-N-frame sequence with the CPU preset at 320×240 and prints the resident memory every
-N/10 frames (it must stay flat).
+once and tracked. Networks: the CPU preset runs the shipped model (its default); the
+paper preset has no trained weights yet and runs its architecture at a seeded random
+initialisation (the work per frame hardly depends on the weights: keyframe removal, which
+follows the estimated motion, changes how many frames stay in the graph). Static-start
+skipping is off, so every frame costs a full update. Reported: frames per second over all
+frames (the initialisation's updates included), milliseconds per frame for each stage, the
+mean number of active edges, and the process's peak resident memory. ``--twice`` tracks
+each sequence a second time and says whether the two trajectories are bit-identical (the
+determinism check for a CUDA device, where the CLI runs under deterministic algorithms).
+``--long N`` additionally tracks an N-frame sequence with the CPU preset at 320×240 and
+prints the resident memory every N/10 frames (it must stay flat).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import resource
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from salientvo.cli.runtime import tune_allocator
+from salientvo.cli.runtime import deterministic_cuda, tune_allocator
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
 from salientvo.nn.precision import Precision
@@ -49,19 +55,30 @@ def rss_mib() -> float:
     return float("nan")
 
 
+@dataclass(frozen=True)
+class TrackTiming:
+    frames_per_second: float
+    stage_ms: dict[str, float]  # per frame
+    mean_edges: float
+    T_world_cam: torch.Tensor  # (N, 7) the final trajectory
+
+
 def track(
     folder: Path,
     preset: str,
     frames: int,
     report_memory_every: int = 0,
     precision: Precision = Precision.FLOAT32,
-):
+    device: str = "cpu",
+) -> TrackTiming:
     seq = read_tartanair(folder)
-    # static_flow 0: a random network's flow says nothing about motion, so no frame is
-    # skipped as static and every frame costs a full update.
     config = replace(PRESETS[preset], seed=0, static_flow=0.0)
     setup = build_odometry(
-        config, None, network_if_random=PRESET_NETWORKS[preset], precision=precision
+        config,
+        None,
+        device=device,
+        network_if_random=PRESET_NETWORKS[preset],
+        precision=precision,
     )
     vo = setup.odometry
     K = torch.tensor(seq.calibration.intrinsics)
@@ -69,50 +86,87 @@ def track(
         torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous()
         for i in range(min(frames, len(seq)))
     ]
+    synchronise = torch.cuda.synchronize if device.startswith("cuda") else lambda: None
+    synchronise()
     tic = time.perf_counter()
     for i in range(frames):
         vo.track(images[i % len(images)], float(i) / 10.0, K)
         if report_memory_every and (i + 1) % report_memory_every == 0:
             print(f"  frame {i + 1}: {rss_mib():.0f} MiB resident, {len(vo.graph)} graph frames")
+    synchronise()
     seconds = time.perf_counter() - tic
     stages = dict(vo.stage_seconds)
     stages.update(vo.predictor.stage_seconds)
-    return (
-        frames / seconds,
-        {k: 1000 * stages.get(k, 0.0) / frames for k in STAGES},
-        float(np.mean(vo.edge_counts)),
+    return TrackTiming(
+        frames_per_second=frames / seconds,
+        stage_ms={k: 1000 * stages.get(k, 0.0) / frames for k in STAGES},
+        mean_edges=float(np.mean(vo.edge_counts)),
+        T_world_cam=vo.finish().T_world_cam.data,
     )
+
+
+def _size(text: str) -> tuple[int, int]:
+    width, height = text.split("x")
+    return int(width), int(height)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--long", type=int, default=0, help="frames of the memory run (0: skip)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--precision", choices=[p.value for p in Precision], default="float32")
+    parser.add_argument("--sizes", default="320x240,640x480")
+    parser.add_argument("--presets", default="cpu,paper")
+    parser.add_argument(
+        "--paper-frames", type=int, default=None, help="frames for the paper preset (default all)"
+    )
+    parser.add_argument("--twice", action="store_true", help="check two runs are bit-identical")
     args = parser.parse_args()
     tune_allocator()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.machine()}")
+    deterministic_cuda(args.device)
+    precision = Precision(args.precision)
+    device_name = (
+        torch.cuda.get_device_name(args.device)
+        if args.device.startswith("cuda")
+        else f"{os.cpu_count()} CPUs ({platform.machine()}), {torch.get_num_threads()} threads"
+    )
+    print(f"torch {torch.__version__}, {device_name}, {precision.value}")
     header = "| preset | size | frames/s | " + " | ".join(f"{s} ms" for s in STAGES) + " | edges |"
+    if args.twice:
+        header += " two runs identical |"
     print(header + "\n|" + "---|" * (header.count("|") - 1))
     with tempfile.TemporaryDirectory() as tmp:
-        for size in ((320, 240), (640, 480)):
+        for size in map(_size, args.sizes.split(",")):
             folder = Path(tmp) / f"{size[0]}x{size[1]}"
             render_sequence(
                 SynthConfig(frames=args.frames, seed=1, width=size[0], height=size[1]), folder
             )
-            for preset in ("cpu", "paper"):
-                frames = args.frames if preset == "cpu" else max(args.frames // 4, 12)
-                fps, stages, edges = track(folder, preset, frames)
-                cells = " | ".join(f"{stages[s]:.0f}" for s in STAGES)
-                print(
-                    f"| {preset} | {size[0]}x{size[1]} | {fps:.2f} | {cells} | {edges:.0f} |",
-                    flush=True,
+            for preset in args.presets.split(","):
+                frames = args.frames
+                if preset == "paper" and args.paper_frames is not None:
+                    frames = args.paper_frames
+                timing = track(folder, preset, frames, precision=precision, device=args.device)
+                cells = " | ".join(f"{timing.stage_ms[s]:.1f}" for s in STAGES)
+                row = (
+                    f"| {preset} | {size[0]}x{size[1]} | {timing.frames_per_second:.2f} | "
+                    f"{cells} | {timing.mean_edges:.0f} |"
                 )
+                if args.twice:
+                    again = track(folder, preset, frames, precision=precision, device=args.device)
+                    same = torch.equal(timing.T_world_cam, again.T_world_cam)
+                    row += f" {'yes' if same else 'NO'} |"
+                print(row, flush=True)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024
         print(f"peak resident memory: {peak} MiB")
+        if args.device.startswith("cuda"):
+            print(f"peak CUDA memory: {torch.cuda.max_memory_allocated() / 2**20:.0f} MiB")
         if args.long:
             folder = Path(tmp) / "320x240"
+            if not folder.exists():
+                render_sequence(SynthConfig(frames=args.frames, seed=1), folder)
             print(f"memory over {args.long} frames (cpu preset, 320x240, the sequence looped):")
             track(folder, "cpu", args.long, report_memory_every=max(args.long // 10, 1))
 

@@ -68,10 +68,12 @@ class VOConfig:
 #: the paper's evaluation settings (96 patches, NMS radius 4, removal window 18) on
 #: DPVO's graph (optimisation window 10, patch lifetime 13, keyframe threshold 15)
 PAPER_PRESET = VOConfig()
-#: a lighter graph for CPUs: fewer patches, shorter windows
+#: a lighter graph for CPUs: fewer patches, shorter windows. 24 patches: the active edges
+#: (and the time of the correlation, the update and the BA) halve from 48, at no measured
+#: cost in accuracy with the shipped model (docs/benchmarks.md, "CPU preset")
 CPU_PRESET = replace(
     PAPER_PRESET,
-    patches_per_frame=48,
+    patches_per_frame=24,
     patch_lifetime=8,
     optimization_window=7,
     removal_window=12,
