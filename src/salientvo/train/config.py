@@ -200,7 +200,7 @@ def _small() -> Recipe:
     clip = replace(p.pose.clip, frames=8, height=240, width=320)
     pose = replace(
         p.pose,
-        optim=replace(p.pose.optim, steps=900, lr=2e-4, checkpoint_every=50),
+        optim=replace(p.pose.optim, steps=2400, lr=2e-4, checkpoint_every=50),
         clip=clip,
         updates=10,
         init_frames=5,
