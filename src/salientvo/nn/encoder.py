@@ -66,7 +66,9 @@ class Encoder(nn.Module):
         self.head = nn.Conv2d(2 * width, out_channels, 1)
         # Channels-last convolutions are about twice as fast on CPUs (oneDNN) but PyTorch's
         # channels-last instance normalisation is slower than the whole gain, so only the
-        # encoder without normalisation runs channels-last (the same values to rounding).
+        # encoder without normalisation runs channels-last (the same values to rounding),
+        # and only without gradients: its backward crashed (segmentation fault) with two
+        # CPU threads under deterministic algorithms in torch 2.13.
         self.channels_last = norm == "none"
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
@@ -74,7 +76,7 @@ class Encoder(nn.Module):
                 nn.init.zeros_(m.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.channels_last:
+        if self.channels_last and not torch.is_grad_enabled():
             x = x.contiguous(memory_format=torch.channels_last)
         return self.head(self.stage2(self.stage1(self.stem(x)))).contiguous()
 
