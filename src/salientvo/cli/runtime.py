@@ -18,6 +18,8 @@ import sys
 
 import torch
 
+from salientvo.train.loop import CUBLAS_WORKSPACE
+
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
 #: bytes of freed memory malloc keeps before returning it to the system
@@ -41,11 +43,6 @@ def tune_allocator() -> bool:
     ok_trim = mallopt(_M_TRIM_THRESHOLD, MALLOC_RETAIN_BYTES) == 1
     ok_mmap = mallopt(_M_MMAP_THRESHOLD, MALLOC_RETAIN_BYTES // 32) == 1
     return ok_trim and ok_mmap
-
-
-#: cuBLAS's setting for reproducible results (read when CUDA starts; see the PyTorch notes
-#: on reproducibility)
-CUBLAS_WORKSPACE = ":4096:8"
 
 
 def deterministic_cuda(device: str) -> bool:

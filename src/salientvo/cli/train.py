@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.images import ImageReadError
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.nn.network import WeightsError
@@ -64,8 +65,7 @@ def _device(name: str) -> torch.device:
         local = int(os.environ.get("LOCAL_RANK", "0"))
         device = torch.device("cuda", local)
         torch.cuda.set_device(device)
-        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
-        torch.use_deterministic_algorithms(True)
+        deterministic_cuda(name)
     return device
 
 

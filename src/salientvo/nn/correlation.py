@@ -148,15 +148,10 @@ def _region_correlation(
     E, K, _ = ibase.shape
     G = 2 * radius + 2
     S = G + spread
-    N, H, W, C = fmap.shape
-    b = ZERO_BORDER
     offs = torch.arange(S, device=ibase.device)
-    # Stored (bordered) rows and columns of the region, clamped onto the zero border; the
-    # flat index (frame, row, column) is summed from its small factors in one broadcast.
-    rows = (lo[:, 1, None] - radius + b + offs).clamp(0, H - 1) + target[:, None] * H  # (E, S)
-    cols = (lo[:, 0, None] - radius + b + offs).clamp(0, W - 1)  # (E, S)
-    index = (rows[:, :, None] * W + cols[:, None, :]).reshape(-1)
-    region = fmap.reshape(N * H * W, C).index_select(0, index).reshape(E, S * S, C)
+    rx = (lo[:, 0, None] - radius + offs)[:, None, :]  # (E, 1, S) the region's columns
+    ry = (lo[:, 1, None] - radius + offs)[:, :, None]  # (E, S, 1) and rows
+    region = _gather(fmap, target, _flat_index(fmap, rx, ry).reshape(E, S * S))  # (E, S², C)
     dots = torch.bmm(feats, region.transpose(1, 2))  # (E, K, S²)
     # Each pixel's grid inside the region: its start (grid start - region start, in
     # [0, spread]) plus the grid's offsets.
