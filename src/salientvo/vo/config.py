@@ -30,8 +30,11 @@ class VOConfig:
     #: a keyframe is removed when its neighbours' mean flow is below this
     #: (pixels at the 1/4 feature resolution, DPVO's mix of full and translation-only flow)
     keyframe_threshold: float = 15.0
-    #: damping of the constant-velocity motion model
-    motion_damping: float = 0.5
+    #: damping of the constant-velocity motion model: the new frame's predicted motion is
+    #: the last one's twist with its translation part scaled by ``translation_damping`` and
+    #: its rotation part by ``rotation_damping`` (DPVO damps both by 0.5)
+    translation_damping: float = 0.5
+    rotation_damping: float = 0.5
     #: frames collected before the first optimisation, and its update count
     init_frames: int = 8
     init_iterations: int = 12
@@ -57,6 +60,8 @@ class VOConfig:
             raise ValueError("need 1 <= optimization_window <= removal_window")
         if self.patch_lifetime < 1 or self.patch_lifetime > self.removal_window:
             raise ValueError("need 1 <= patch_lifetime <= removal_window")
+        if not (0 <= self.translation_damping <= 1 and 0 <= self.rotation_damping <= 1):
+            raise ValueError("the motion model's damping factors must be in [0, 1]")
         if self.init_frames < 2:
             raise ValueError("init_frames must be at least 2")
         if self.keyframe_index < 1 or self.keyframe_index + 1 >= self.init_frames:

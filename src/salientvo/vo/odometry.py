@@ -271,8 +271,10 @@ class VisualOdometry:
         T1, T2 = SE3(g.poses[-1]), SE3(g.poses[-2])
         dt_prev = g.timestamps[-1] - g.timestamps[-2]
         factor = (timestamp - g.timestamps[-1]) / dt_prev if dt_prev > 0 else 1.0
-        xi = self.config.motion_damping * factor * T2.inv().compose(T1).log()
-        return T1.retract(xi).data
+        xi = factor * T2.inv().compose(T1).log()  # [rho, phi]
+        c = self.config
+        damping = xi.new_tensor([c.translation_damping] * 3 + [c.rotation_damping] * 3)
+        return T1.retract(damping * xi).data
 
     def _initial_inv_depth(self, count: int) -> torch.Tensor:
         g = self.graph
