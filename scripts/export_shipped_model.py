@@ -2,7 +2,8 @@
 
     python scripts/export_shipped_model.py RUNS_DIR
 
-RUNS_DIR holds pretrain/feature, pretrain/flow, pose and refine run folders.
+RUNS_DIR holds pretrain/feature, pretrain/flow, pose and refine run folders, and
+optionally pose-extend (a second pose stage, recipe `small-extend`, between pose and refine).
 
 Writes src/salientvo/models/salientvo-cpu-small.safetensors (the refine stage's weights,
 with the recipe and step counts added to the metadata) and ...manifest.json: photo paths
@@ -18,7 +19,8 @@ from pathlib import Path
 from salientvo.models import CPU_MODEL_FILE
 from salientvo.nn.network import load_weights, save_weights
 
-STAGES = ("pretrain/feature", "pretrain/flow", "pose", "refine")
+STAGES = ("pretrain/feature", "pretrain/flow", "pose", "pose-extend", "refine")
+OPTIONAL_STAGES = {"pose-extend"}
 MODELS = Path(__file__).resolve().parents[1] / "src" / "salientvo" / "models"
 
 
@@ -36,6 +38,8 @@ def main() -> None:
     stages = {}
     for stage in STAGES:
         folder = runs / stage
+        if stage in OPTIONAL_STAGES and not folder.is_dir():
+            continue
         manifest = json.loads((folder / "manifest.json").read_text())
         config = json.loads((folder / "config.json").read_text())
         steps = sum(1 for _ in (folder / "metrics.csv").open()) - 1

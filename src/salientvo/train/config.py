@@ -226,6 +226,21 @@ def _small() -> Recipe:
 SMALL_RECIPE = _small()
 
 
+def _small_extend() -> Recipe:
+    """A second `small` pose stage, started from a finished one (``--init``) on a larger
+    set of sequences: half the peak learning rate, half the steps. Its other stages are
+    `small`'s."""
+    s = SMALL_RECIPE
+    pose = replace(
+        s.pose,
+        optim=replace(s.pose.optim, steps=s.pose.optim.steps // 2, lr=s.pose.optim.lr / 2),
+    )
+    return replace(s, name="small-extend", pose=pose)
+
+
+SMALL_EXTEND_RECIPE = _small_extend()
+
+
 def _micro() -> Recipe:
     """Minutes per stage on a CPU: for tests and the ablation."""
     s = SMALL_RECIPE
@@ -270,4 +285,6 @@ def _micro() -> Recipe:
 
 MICRO_RECIPE = _micro()
 
-RECIPES: dict[str, Recipe] = {r.name: r for r in (PAPER_RECIPE, SMALL_RECIPE, MICRO_RECIPE)}
+RECIPES: dict[str, Recipe] = {
+    r.name: r for r in (PAPER_RECIPE, SMALL_RECIPE, SMALL_EXTEND_RECIPE, MICRO_RECIPE)
+}
