@@ -73,15 +73,20 @@ class VOConfig:
 #: the paper's evaluation settings (96 patches, NMS radius 4, removal window 18) on
 #: DPVO's graph (optimisation window 10, patch lifetime 13, keyframe threshold 15)
 PAPER_PRESET = VOConfig()
-#: a lighter graph for CPUs: fewer patches, shorter windows. 24 patches: the active edges
-#: (and the time of the correlation, the update and the BA) halve from 48, at no measured
-#: cost in accuracy with the shipped model (docs/benchmarks.md, "CPU preset")
+#: a lighter graph for CPUs: fewer patches, shorter windows, and a motion model that keeps
+#: 0.9 of the last translation (DPVO: 0.5). With the shipped model's weak flow corrections
+#: the motion model halves the ATE on held-out synthetic sequences, but the larger estimated
+#: motion keeps more keyframes (more edges); 16 patches per frame (from 24) pay for that at
+#: a 7 % cost in ATE (docs/benchmarks.md, "CPU preset" and "Motion model";
+#: benchmarks/motion_model_sweep.py)
 CPU_PRESET = replace(
     PAPER_PRESET,
-    patches_per_frame=24,
+    patches_per_frame=16,
     patch_lifetime=8,
     optimization_window=7,
     removal_window=12,
     nms_radius=1,
+    translation_damping=0.9,
+    rotation_damping=0.5,
 )
 PRESETS = {"paper": PAPER_PRESET, "cpu": CPU_PRESET}
