@@ -132,3 +132,22 @@ def test_configs_read_back_and_older_files_get_defaults():
     assert EvalConfig.from_dict(old) == EvalConfig()
     with pytest.raises(ValueError, match="fly"):
         EvalConfig(method="fly")
+
+
+def test_results_of_another_resolved_preset_are_not_resumed(tmp_path):
+    config = EvalConfig(preset="cpu")
+    run_benchmark([], config, tmp_path)  # writes the configuration file only
+    run_benchmark([], config, tmp_path)  # the same settings resume
+    path = tmp_path / benchmark.CONFIG_FILE
+    stored = json.loads(path.read_text())
+    # The same preset name, resolved by another version of the preset:
+    stored[benchmark.RESOLVED_KEY]["vo_config_trial_0"]["translation_damping"] = 0.5
+    path.write_text(json.dumps(stored))
+    with pytest.raises(FileExistsError, match="another configuration"):
+        run_benchmark([], config, tmp_path)
+    # An older file without the resolved settings is judged by its settings.
+    del stored[benchmark.RESOLVED_KEY]
+    path.write_text(json.dumps(stored))
+    run_benchmark([], config, tmp_path)
+    with pytest.raises(FileExistsError, match="another configuration"):
+        run_benchmark([], replace(config, trials=2), tmp_path)

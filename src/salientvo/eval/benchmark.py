@@ -229,6 +229,16 @@ def run_sequence(seq: ImageSequence, config: EvalConfig, trial: int, folder: Pat
     return record
 
 
+def _same_configuration(stored: dict[str, Any], text: str) -> bool:
+    """Whether a results folder's configuration file is this one's: the settings, and the
+    odometry settings they resolved to (a preset changed by a new version of salientvo
+    must not be resumed into old results; files without them are judged by the settings)."""
+    current = json.loads(text)
+    if EvalConfig.from_dict(stored) != EvalConfig.from_dict(current):
+        return False
+    return RESOLVED_KEY not in stored or stored[RESOLVED_KEY] == current[RESOLVED_KEY]
+
+
 def run_benchmark(
     sequences: list[ImageSequence],
     config: EvalConfig,
@@ -238,9 +248,9 @@ def run_benchmark(
     """Phase 1: every (sequence, trial) run not done yet; ``on_run`` hears of each."""
     out.mkdir(parents=True, exist_ok=True)
     config_path = out / CONFIG_FILE
-    if config_path.is_file() and EvalConfig.load(out) != config:
-        raise FileExistsError(f"{out} holds results of another configuration; choose another --out")
     text = json.dumps(config.to_dict(), indent=2, sort_keys=True) + "\n"
+    if config_path.is_file() and not _same_configuration(json.loads(config_path.read_text()), text):
+        raise FileExistsError(f"{out} holds results of another configuration; choose another --out")
     atomic_write_text(config_path, text)
     for seq in sequences:
         if seq.ground_truth is None:
