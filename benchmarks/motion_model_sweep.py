@@ -3,14 +3,15 @@
     PYTHONPATH=. python benchmarks/motion_model_sweep.py [--weights FILE] [--trials 3]
                                                          [--out out/motion_model_sweep]
 
-The tuning set is rendered here: `salientvo synth --sequences 12 --seed 4 --frames 60
---size 320x240`, textures from ../shared/data/photos where present: every scene family and
-motion, with effects), seeds 40000-40011, which
-no training or validation set of the shipped model uses. The shared real sequences are not
-used for the choice. For each damping variant (translation, rotation), every sequence is
-tracked ``--trials`` times (trial = the odometry's seed) with the code of `salientvo eval`;
-printed: the mean ATE (Sim(3) alignment) per sequence, and per variant the geometric mean
-of its ATE ratio to DPVO's damping (0.5, 0.5) and on how many sequences it is better.
+The tuning set is rendered here, as `salientvo synth --sequences 12 --seed 4 --frames 60
+--size 320x240` would (textures from ../shared/data/photos where present): every scene
+family and motion, with effects, seeds 40000-40011, which no training or validation set of
+the shipped model uses. The shared real sequences play no part in the choice.
+
+For each damping variant (translation, rotation), every sequence is tracked ``--trials``
+times (trial = the odometry's seed) with the code of `salientvo eval`. Printed: the mean
+ATE (Sim(3) alignment) per sequence, and per variant the geometric mean of its ATE ratio to
+DPVO's damping (0.5, 0.5) and on how many sequences it is better.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ VARIANTS = ((0.5, 0.5), (0.7, 0.7), (0.9, 0.9), (0.9, 0.5), (1.0, 0.5))
 
 
 def _mean_ates(weights: str | None, trials: int, damping: tuple[float, float], sequences, out):
-    name = f"damping_{damping[0]}_{damping[1]}"
     t, r = damping
+    name = f"damping_{t}_{r}"
     PRESETS[name] = replace(CPU_PRESET, translation_damping=t, rotation_damping=r)
     PRESET_NETWORKS[name] = PRESET_NETWORKS["cpu"]
     run_benchmark(sequences, EvalConfig(preset=name, weights=weights, trials=trials), out / name)
