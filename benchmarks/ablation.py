@@ -3,16 +3,22 @@
 Trains, with one recipe (default ``micro``) and one seed, four variants: full (homography
 pre-training → pose training → salient refining), without pre-training, without refining,
 and with neither; the full model is also run with random instead of salient patches. Each
-is scored (ATE RMSE after Sim(3) alignment, one trial) on held-out synthetic sequences and
-on the shared real sequences. Finished training runs and evaluations are reused.
+is scored (ATE RMSE after Sim(3) alignment, the mean of ``--trials`` odometry runs) on
+held-out synthetic sequences and on the shared real sequences.
+
+Finished training runs and evaluations are reused. The layout under ``--out`` is
+``runs/pretrain/{feature,flow}``, ``runs/P/{pose,refine}`` (with pre-training) and
+``runs/-/{pose,refine}`` (without), so runs trained elsewhere with the same recipe and data
+can be linked in.
 
     PYTHONPATH=. python benchmarks/ablation.py --photos PHOTOS --train SEQS --val SEQS \
-        [--recipe micro] [--out out/ablation]
+        [--test SEQS] [--recipe micro] [--trials 1] [--skip-training] [--out out/ablation]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -48,65 +54,104 @@ VARIANTS = [
 ]
 
 
-def _train(variant: Variant, args, recipe) -> Path:
-    tag = f"{'P' if variant.pretrain else '-'}{'R' if variant.refine else '-'}"
-    root = args.out / "runs" / tag
+def _train(variant: Variant, args, recipe) -> Path | None:
+    """The variant's weights, trained where missing (None: missing, and ``--skip-training``)."""
+    # The pose stage depends only on the pre-training: the variants with and without
+    # refining share it (runs/P/pose, runs/-/pose).
+    root = args.out / "runs" / ("P" if variant.pretrain else "-")
+    pose = root / "pose" / WEIGHTS_FILE
+    final = root / "refine" / WEIGHTS_FILE if variant.refine else pose
+    if final.is_file() or args.skip_training:
+        return final if final.is_file() else None
     init = None
     if variant.pretrain:
         pre = args.out / "runs" / "pretrain"
         if not (pre / "flow" / WEIGHTS_FILE).is_file():
             run_pretrain(recipe, args.photos, pre)
         init = pre / "flow" / WEIGHTS_FILE
-    pose = root / "pose"
-    if not (pose / WEIGHTS_FILE).is_file():
-        run_pose_stage(recipe, "pose", args.train, pose, init=init, validation=args.val)
-    if not variant.refine:
-        return pose / WEIGHTS_FILE
-    refine = root / "refine"
-    if not (refine / WEIGHTS_FILE).is_file():
-        run_pose_stage(recipe, "refine", args.train, refine, init=pose / WEIGHTS_FILE)
-    return refine / WEIGHTS_FILE
+    if not pose.is_file():
+        run_pose_stage(recipe, "pose", args.train, pose.parent, init=init, validation=args.val)
+    if variant.refine:
+        run_pose_stage(recipe, "refine", args.train, final.parent, init=pose)
+    return final
 
 
-def _ate(sequences, config: EvalConfig, out: Path) -> list[str]:
+def _ates(sequences, config: EvalConfig, out: Path) -> list[float | None]:
     run_benchmark(sequences, config, out)
-    cells = []
-    for score in score_results(out):
-        ate = score.ate_mean
-        cells.append("×" if ate is None else f"{ate:.3f}")
-    return cells
+    return [score.ate_mean for score in score_results(out)]
+
+
+def _cell(ate: float | None) -> str:
+    return "×" if ate is None else f"{ate:.3f}"
+
+
+def _geometric_mean(ates: list[float | None]) -> float | None:
+    if any(a is None for a in ates):
+        return None
+    return math.exp(sum(math.log(a) for a in ates) / len(ates))
+
+
+@dataclass(frozen=True)
+class VariantScores:
+    #: mean ATE per held-out synthetic sequence (None: a failed run)
+    synthetic: list[float | None]
+    #: the real sequences' table cells
+    real: list[str]
+
+
+def _evaluate(variant: Variant, weights: Path, args, held_out) -> VariantScores:
+    slug = variant.name.replace(" ", "_").replace("/", "").replace(",", "")
+    selection = "random" if variant.random_patches else None
+    base = EvalConfig(weights=str(weights), selection=selection, trials=args.trials)
+    synthetic = _ates(held_out, base, args.out / "eval" / slug / "synthetic")
+    real = []
+    for name, dataset, folder, size in REAL:
+        root = SEQUENCES / folder
+        if not root.is_dir():
+            real.append("–")
+            continue
+        config = replace(base, resize=size)
+        sequences = find_sequences(dataset, root)
+        real += [_cell(a) for a in _ates(sequences, config, args.out / "eval" / slug / name)]
+    return VariantScores(synthetic, real)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--photos", type=Path, required=True)
     parser.add_argument("--train", type=Path, required=True)
-    parser.add_argument("--val", type=Path, required=True)
+    parser.add_argument("--val", type=Path, required=True, help="validation during training")
+    parser.add_argument("--test", type=Path, help="held-out synthetic sequences (default --val)")
     parser.add_argument("--recipe", default="micro", choices=sorted(RECIPES))
+    parser.add_argument("--trials", type=int, default=1, help="odometry runs per sequence")
+    parser.add_argument(
+        "--skip-training", action="store_true", help="evaluate only the variants already trained"
+    )
     parser.add_argument("--out", type=Path, default=Path("out/ablation"))
     args = parser.parse_args()
     recipe = RECIPES[args.recipe]
-    held_out = find_sequences(Dataset.TARTANAIR, args.val)
-    header = [s.name for s in held_out] + [name for name, *_ in REAL]
-    rows = []
+    held_out = find_sequences(Dataset.TARTANAIR, args.test or args.val)
+    names = [s.name for s in held_out]
+    summary, per_sequence = [], []
     for variant in VARIANTS:
         weights = _train(variant, args, recipe)
-        slug = variant.name.replace(" ", "_").replace("/", "").replace(",", "")
-        selection = "random" if variant.random_patches else None
-        base = EvalConfig(weights=str(weights), selection=selection)
-        cells = _ate(held_out, base, args.out / "eval" / slug / "synthetic")
-        for name, dataset, folder, size in REAL:
-            root = SEQUENCES / folder
-            if not root.is_dir():
-                cells.append("–")
-                continue
-            config = replace(base, resize=size)
-            cells += _ate(find_sequences(dataset, root), config, args.out / "eval" / slug / name)
-        rows.append(f"| {variant.name} | " + " | ".join(cells) + " |")
-    print(f"ATE (m, Sim(3)), recipe {args.recipe}, one training seed, one trial")
+        if weights is None:
+            summary.append(f"| {variant.name} | not trained |")
+            continue
+        scores = _evaluate(variant, weights, args, held_out)
+        held = _cell(_geometric_mean(scores.synthetic))
+        summary.append(f"| {variant.name} | {held} | " + " | ".join(scores.real) + " |")
+        cells = " | ".join(map(_cell, scores.synthetic))
+        per_sequence.append(f"| {variant.name} | {cells} |")
+    print(f"ATE (m, Sim(3)), recipe {args.recipe}, one training seed, mean of {args.trials} trials")
+    header = [f"held-out synthetic ({len(names)}, geometric mean)"] + [n for n, *_ in REAL]
     print("| variant | " + " | ".join(header) + " |")
     print("|---|" + "---|" * len(header))
-    print("\n".join(rows))
+    print("\n".join(summary))
+    print("\nPer held-out synthetic sequence:")
+    print("| variant | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    print("\n".join(per_sequence))
 
 
 if __name__ == "__main__":

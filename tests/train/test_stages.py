@@ -55,9 +55,12 @@ def test_pretraining_steps_reduce_the_loss(photo_folder: Path, sub_stage: str) -
     assert losses[-1] < 0.9 * losses[0], losses
 
 
-@pytest.mark.parametrize("stage", ["pose", "refine"])
+@pytest.mark.parametrize("stage", ["pose", "refine", "pose with the motion prior"])
 def test_pose_steps_reduce_the_loss(sequence_root: Path, stage: str) -> None:
-    config = getattr(MICRO_RECIPE, stage)
+    if stage == "pose with the motion prior":
+        config = replace(MICRO_RECIPE.pose, translation_damping=0.9, rotation_damping=0.5)
+    else:
+        config = getattr(MICRO_RECIPE, stage)
     sequences = read_training_sequences(sequence_root / "train")
     task = PoseTask(random_network(MICRO_RECIPE.network, seed=1), config, sequences, [], DistInfo())
     losses = _overfit(task, 20, 1e-3, batch=3)

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field, replace
 from salientvo.data.homography import HomographyConfig
 from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.optim.ba import TRAINING_BA_CONFIG, BAConfig
+from salientvo.vo.config import CPU_PRESET
 
 
 @dataclass(frozen=True)
@@ -136,10 +137,17 @@ class PoseStageConfig:
     #: held-out sequences and how often their ATE is measured (0: never)
     validate_every: int = 5000
     validation_frames: int = 60
+    #: a frame added during the unroll starts at the odometry's motion-model prediction
+    #: with these damping factors (:func:`salientvo.vo.motion.predict_pose`); 0 / 0 starts
+    #: it at the previous frame's pose, as DPVO's training does
+    translation_damping: float = 0.0
+    rotation_damping: float = 0.0
 
     def __post_init__(self) -> None:
         if not 2 <= self.init_frames <= self.clip.frames:
             raise ValueError("need 2 <= init_frames <= clip frames")
+        if not (0 <= self.translation_damping <= 1 and 0 <= self.rotation_damping <= 1):
+            raise ValueError("the motion model's damping factors must be in [0, 1]")
         if self.num_salient + self.num_random < 1:
             raise ValueError("a clip needs patches")
 
@@ -241,6 +249,22 @@ def _small_extend() -> Recipe:
 SMALL_EXTEND_RECIPE = _small_extend()
 
 
+def _small_prior() -> Recipe:
+    """`small-extend` with the unroll's new frames started at the CPU odometry preset's
+    motion-model prediction (its damping factors) instead of the previous pose: training
+    sees the initial errors the odometry has at inference. Refining likewise."""
+    s = SMALL_EXTEND_RECIPE
+    prior = {
+        "translation_damping": CPU_PRESET.translation_damping,
+        "rotation_damping": CPU_PRESET.rotation_damping,
+    }
+    pose, refine = replace(s.pose, **prior), replace(s.refine, **prior)
+    return replace(s, name="small-prior", pose=pose, refine=refine)
+
+
+SMALL_PRIOR_RECIPE = _small_prior()
+
+
 def _micro() -> Recipe:
     """Minutes per stage on a CPU: for tests and the ablation."""
     s = SMALL_RECIPE
@@ -286,5 +310,6 @@ def _micro() -> Recipe:
 MICRO_RECIPE = _micro()
 
 RECIPES: dict[str, Recipe] = {
-    r.name: r for r in (PAPER_RECIPE, SMALL_RECIPE, SMALL_EXTEND_RECIPE, MICRO_RECIPE)
+    r.name: r
+    for r in (PAPER_RECIPE, SMALL_RECIPE, SMALL_EXTEND_RECIPE, SMALL_PRIOR_RECIPE, MICRO_RECIPE)
 }

@@ -6,7 +6,8 @@ inverse depths drawn uniformly in (0, 1) and every pose at the identity. The gra
 with the first ``init_frames`` frames, each patch linked to every one of those frames (its
 own included, as the odometry's graph has it);
 from update ``init_frames`` on, each update adds the next frame (pose copied from the
-previous one, its patches at the median inverse depth of the two previous frames, edges
+previous one, or, with the stage's damping factors, the odometry's motion-model
+prediction; its patches at the median inverse depth of the two previous frames, edges
 from all earlier patches into it and from its patches to all frames so far). Each update:
 reproject (poses and depths detached), correlate, run the update operator, then two
 Gauss-Newton steps of the weighted BA (first pose fixed) give poses through which the
@@ -29,6 +30,7 @@ from salientvo.optim.ba import bundle_adjust
 from salientvo.train.clips import TrainingClip
 from salientvo.train.config import PoseStageConfig
 from salientvo.train.losses import ScaleMode, pose_loss
+from salientvo.vo.motion import predict_pose
 from salientvo.vo.predictor import feature_intrinsics
 
 
@@ -85,6 +87,16 @@ def select_patches(
     return select_mixed(fmap.detach(), num_salient, num_random, generator, config)
 
 
+def new_frame_pose(T_world_cam: SE3, config: PoseStageConfig) -> SE3:
+    """The initial pose of the frame added after the ``n`` of ``T_world_cam`` (n >= 2)."""
+    return predict_pose(
+        SE3(T_world_cam.data[-2]),
+        SE3(T_world_cam.data[-1]),
+        config.translation_damping,
+        config.rotation_damping,
+    )
+
+
 def pose_unroll_loss(
     model: SalientVONet,
     clip: TrainingClip,
@@ -124,7 +136,7 @@ def pose_unroll_loss(
         poses, inv_depth = poses.detach(), inv_depth.detach()
         if step >= config.init_frames and n < N:
             poses = poses.clone()
-            poses[n] = poses[n - 1]
+            poses[n] = new_frame_pose(SE3(poses[:n]), config).data
             previous = inv_depth[(n - 2) * M : n * M]
             inv_depth = inv_depth.clone()
             inv_depth[n * M : (n + 1) * M] = previous.median()

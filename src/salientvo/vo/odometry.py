@@ -41,6 +41,7 @@ from salientvo.geometry.trajectory import Trajectory
 from salientvo.nn.config import FEATURE_STRIDE
 from salientvo.optim.ba import bundle_adjust
 from salientvo.vo.config import VOConfig
+from salientvo.vo.motion import predict_pose
 from salientvo.vo.predictor import FlowPredictor, FlowRequest, feature_intrinsics, feature_to_image
 
 #: DPVO's mix of full and translation-only flow in the keyframe test
@@ -268,13 +269,13 @@ class VisualOdometry:
         if len(g) == 1:
             return g.poses[-1].clone()
         # Damped constant velocity (in the camera frame), scaled for uneven frame rates.
-        T1, T2 = SE3(g.poses[-1]), SE3(g.poses[-2])
         dt_prev = g.timestamps[-1] - g.timestamps[-2]
         factor = (timestamp - g.timestamps[-1]) / dt_prev if dt_prev > 0 else 1.0
-        xi = factor * T2.inv().compose(T1).log()  # [rho, phi]
         c = self.config
-        damping = xi.new_tensor([c.translation_damping] * 3 + [c.rotation_damping] * 3)
-        return T1.retract(damping * xi).data
+        predicted = predict_pose(
+            SE3(g.poses[-2]), SE3(g.poses[-1]), c.translation_damping, c.rotation_damping, factor
+        )
+        return predicted.data
 
     def _initial_inv_depth(self, count: int) -> torch.Tensor:
         g = self.graph
