@@ -88,7 +88,8 @@ def select_patches(
 
 
 def new_frame_pose(T_world_cam: SE3, config: PoseStageConfig) -> SE3:
-    """The initial pose of the frame added after the ``n`` of ``T_world_cam`` (n >= 2)."""
+    """The initial pose of a frame added after the N poses of ``T_world_cam`` (N >= 2): the
+    motion model's prediction from the last two (with 0 / 0 damping: the last pose)."""
     return predict_pose(
         SE3(T_world_cam.data[-2]),
         SE3(T_world_cam.data[-1]),
