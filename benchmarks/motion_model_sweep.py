@@ -18,15 +18,12 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import replace
 from pathlib import Path
 
 from salientvo.cli.synth import DEFAULT_PHOTOS
 from salientvo.data.synthetic.sequence import SynthConfig, render_dataset
 from salientvo.data.tartanair import read_tartanair
 from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
-from salientvo.vo.config import CPU_PRESET, PRESETS
-from salientvo.vo.factory import PRESET_NETWORKS
 
 TUNING_SEED = 4
 TUNING_SEQUENCES = 12
@@ -38,9 +35,8 @@ VARIANTS = ((0.5, 0.5), (0.7, 0.7), (0.9, 0.9), (0.9, 0.5), (1.0, 0.5))
 def _mean_ates(weights: str | None, trials: int, damping: tuple[float, float], sequences, out):
     t, r = damping
     name = f"damping_{t}_{r}"
-    PRESETS[name] = replace(CPU_PRESET, translation_damping=t, rotation_damping=r)
-    PRESET_NETWORKS[name] = PRESET_NETWORKS["cpu"]
-    run_benchmark(sequences, EvalConfig(preset=name, weights=weights, trials=trials), out / name)
+    config = EvalConfig(weights=weights, trials=trials, translation_damping=t, rotation_damping=r)
+    run_benchmark(sequences, config, out / name)
     ates = {}
     for score in score_results(out / name):
         values = [trial.ate_m for trial in score.trials]

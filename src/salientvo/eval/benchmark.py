@@ -103,6 +103,9 @@ class EvalConfig:
     #: patch selection at inference ("salient" or "random"; None: the preset's)
     selection: str | None = None
     removal_window: int | None = None
+    #: the motion model's damping factors (None: the preset's)
+    translation_damping: float | None = None
+    rotation_damping: float | None = None
     #: EuRoC: camera ground truth (T_BS applied) or, as DPVO, the body's
     camera_ground_truth: bool = True
     #: the network's arithmetic (a :class:`Precision` value)
@@ -131,6 +134,8 @@ class EvalConfig:
                     None if self.selection is None else PatchSelectionMode(self.selection),
                 ),
                 ("removal_window", self.removal_window),
+                ("translation_damping", self.translation_damping),
+                ("rotation_damping", self.rotation_damping),
             )
             if value is not None
         }

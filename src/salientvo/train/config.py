@@ -16,6 +16,7 @@ from salientvo.data.homography import HomographyConfig
 from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.optim.ba import TRAINING_BA_CONFIG, BAConfig
 from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.motion import check_damping
 
 
 @dataclass(frozen=True)
@@ -146,8 +147,7 @@ class PoseStageConfig:
     def __post_init__(self) -> None:
         if not 2 <= self.init_frames <= self.clip.frames:
             raise ValueError("need 2 <= init_frames <= clip frames")
-        if not (0 <= self.translation_damping <= 1 and 0 <= self.rotation_damping <= 1):
-            raise ValueError("the motion model's damping factors must be in [0, 1]")
+        check_damping(self.translation_damping, self.rotation_damping)
         if self.num_salient + self.num_random < 1:
             raise ValueError("a clip needs patches")
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from salientvo.optim.ba import BAConfig
+from salientvo.vo.motion import check_damping
 
 
 class PatchSelectionMode(StrEnum):
@@ -60,8 +61,7 @@ class VOConfig:
             raise ValueError("need 1 <= optimization_window <= removal_window")
         if self.patch_lifetime < 1 or self.patch_lifetime > self.removal_window:
             raise ValueError("need 1 <= patch_lifetime <= removal_window")
-        if not (0 <= self.translation_damping <= 1 and 0 <= self.rotation_damping <= 1):
-            raise ValueError("the motion model's damping factors must be in [0, 1]")
+        check_damping(self.translation_damping, self.rotation_damping)
         if self.init_frames < 2:
             raise ValueError("init_frames must be at least 2")
         if self.keyframe_index < 1 or self.keyframe_index + 1 >= self.init_frames:

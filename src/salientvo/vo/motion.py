@@ -15,6 +15,12 @@ TRANSLATION_DOF = 3
 ROTATION_DOF = 3
 
 
+def check_damping(translation_damping: float, rotation_damping: float) -> None:
+    """Raise ValueError unless both damping factors are in [0, 1]."""
+    if not (0 <= translation_damping <= 1 and 0 <= rotation_damping <= 1):
+        raise ValueError("the motion model's damping factors must be in [0, 1]")
+
+
 def predict_pose(
     T_world_before: SE3,
     T_world_last: SE3,
