@@ -128,6 +128,29 @@ def test_manifest_holds_no_evaluation_sequence(photo_folder: Path, tmp_path: Pat
         assert str(SEQUENCES) not in text and "shared/data/sequences" not in text
 
 
+def test_pretraining_stopped_early_resumes_to_the_same_weights(
+    photo_folder: Path, tmp_path: Path
+) -> None:
+    def short(stage):
+        return replace(stage, optim=replace(stage.optim, steps=3, checkpoint_every=1))
+
+    recipe = replace(
+        MICRO_RECIPE, feature=short(MICRO_RECIPE.feature), flow=short(MICRO_RECIPE.flow)
+    )
+    full = run_pretrain(recipe, photo_folder, tmp_path / "full")
+    part = run_pretrain(recipe, photo_folder, tmp_path / "part", stop_after=2)
+    # stopped inside the feature sub-stage: no weights yet, the flow sub-stage not begun
+    assert (
+        part.steps_done == 2
+        and not (tmp_path / "part" / "feature" / "weights.safetensors").exists()
+    )
+    assert not (tmp_path / "part" / "flow").exists()
+    resumed = run_pretrain(recipe, photo_folder, tmp_path / "part", resume=True)
+    assert resumed.weights == tmp_path / "part" / "flow" / "weights.safetensors"
+    a, b = load_file(full.weights), load_file(resumed.weights)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_validation_sequences_must_be_held_out(sequence_root: Path, tmp_path: Path) -> None:
     with pytest.raises(TrainingError, match="also a training sequence"):
         run_pose_stage(

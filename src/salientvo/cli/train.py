@@ -85,7 +85,15 @@ def main(args: argparse.Namespace) -> int:
         info = init_from_env(device)
         if args.stage == "pretrain":
             result = run_pretrain(
-                recipe, args.data, args.out, args.init, args.resume, info, progress, device
+                recipe,
+                args.data,
+                args.out,
+                args.init,
+                args.resume,
+                info,
+                progress,
+                device,
+                args.stop_after,
             )
         else:
             result = run_pose_stage(

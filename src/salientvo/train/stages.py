@@ -264,9 +264,12 @@ def run_pretrain(
     info: DistInfo | None = None,
     progress: Progress | None = None,
     device: torch.device | str = "cpu",
+    stop_after: int | None = None,
 ) -> RunResult:
     """Feature pre-training, then flow pre-training from its weights (``out``/feature,
-    ``out``/flow); the flow sub-stage's weights are the stage's result."""
+    ``out``/flow); the flow sub-stage's weights are the stage's result. ``stop_after`` ends
+    the sub-stage in progress early (with a checkpoint) after that many steps; ``resume``
+    continues it, then runs the next."""
     info = info or DistInfo()
     out = Path(out)
     sub_stages = (("feature", recipe.feature), ("flow", recipe.flow))
@@ -285,7 +288,9 @@ def run_pretrain(
             _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task)
         # --resume continues the sub-stage in progress; the next one starts afresh.
         can_resume = resume and (run_dir / CHECKPOINT_DIR).is_dir()
-        result = train(task, stage.optim, run_dir, can_resume, info, progress)
+        result = train(task, stage.optim, run_dir, can_resume, info, progress, stop_after)
+        if result.steps_done < stage.optim.steps:  # stopped early: resume goes on from here
+            return result
         weights = result.weights
     if result is None:  # both sub-stages were already finished
         return RunResult(Path(weights), recipe.flow.optim.steps, 0, 0.0)
