@@ -20,7 +20,7 @@ from salientvo.nn.network import random_network
 from salientvo.train.clips import read_training_sequences
 from salientvo.train.config import MICRO_RECIPE
 from salientvo.train.distributed import DistInfo
-from salientvo.train.loop import TrainingError
+from salientvo.train.loop import WEIGHTS_FILE, TrainingError
 from salientvo.train.stages import PoseTask, PretrainTask, run_pose_stage, run_pretrain
 from tests.helpers import SEQUENCES
 
@@ -140,13 +140,10 @@ def test_pretraining_stopped_early_resumes_to_the_same_weights(
     full = run_pretrain(recipe, photo_folder, tmp_path / "full")
     part = run_pretrain(recipe, photo_folder, tmp_path / "part", stop_after=2)
     # stopped inside the feature sub-stage: no weights yet, the flow sub-stage not begun
-    assert (
-        part.steps_done == 2
-        and not (tmp_path / "part" / "feature" / "weights.safetensors").exists()
-    )
+    assert part.steps_done == 2 and not (tmp_path / "part" / "feature" / WEIGHTS_FILE).exists()
     assert not (tmp_path / "part" / "flow").exists()
     resumed = run_pretrain(recipe, photo_folder, tmp_path / "part", resume=True)
-    assert resumed.weights == tmp_path / "part" / "flow" / "weights.safetensors"
+    assert resumed.weights == tmp_path / "part" / "flow" / WEIGHTS_FILE
     a, b = load_file(full.weights), load_file(resumed.weights)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
