@@ -1,15 +1,20 @@
 from dataclasses import replace
 
+import pytest
+
 from salientvo.train.config import (
     RECIPES,
     SMALL_EXTEND_RECIPE,
+    SMALL_PHOTOFLOW_RECIPE,
     SMALL_PRIOR_RECIPE,
     SMALL_RECIPE,
+    PhotoFlowConfig,
 )
 
 
 def test_recipes_are_keyed_by_their_names():
-    assert set(RECIPES) == {"paper", "small", "small-extend", "small-prior", "micro"}
+    names = {"paper", "small", "small-extend", "small-prior", "small-photoflow", "micro"}
+    assert set(RECIPES) == names
     assert all(recipe.name == name for name, recipe in RECIPES.items())
 
 
@@ -39,3 +44,24 @@ def test_small_prior_differs_from_small_extend_only_in_the_motion_prior():
         extend.feature,
         extend.flow,
     )
+
+
+def test_small_photoflow_keeps_its_own_flow_stage_in_pose_and_refining():
+    small, photo = SMALL_RECIPE, SMALL_PHOTOFLOW_RECIPE
+    assert photo.flow.optim.steps == 5 * small.flow.optim.steps
+    assert replace(photo.flow, optim=small.flow.optim) == small.flow
+    assert photo.pose.optim.steps == small.pose.optim.steps // 2
+    for stage in ("pose", "refine"):
+        config = getattr(photo, stage)
+        assert config.photo_flow is not None and config.photo_flow.stage == photo.flow
+    plain_pose = replace(photo.pose, photo_flow=None, optim=small.pose.optim)
+    assert plain_pose == small.pose
+    assert replace(photo.refine, photo_flow=None) == small.refine
+    assert (photo.network, photo.feature) == (small.network, small.feature)
+
+
+def test_the_photo_flow_term_needs_a_flow_stage_and_a_positive_weight():
+    with pytest.raises(ValueError, match="flow sub-stage"):
+        PhotoFlowConfig(stage=SMALL_RECIPE.feature)
+    with pytest.raises(ValueError, match="positive"):
+        PhotoFlowConfig(stage=SMALL_RECIPE.flow, weight=0.0)

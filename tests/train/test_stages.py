@@ -18,7 +18,7 @@ from safetensors.torch import load_file
 from salientvo.cli.main import main
 from salientvo.nn.network import random_network
 from salientvo.train.clips import read_training_sequences
-from salientvo.train.config import MICRO_RECIPE
+from salientvo.train.config import MICRO_RECIPE, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import WEIGHTS_FILE, TrainingError
 from salientvo.train.stages import PoseTask, PretrainTask, run_pose_stage, run_pretrain
@@ -113,6 +113,60 @@ def test_pose_and_refine_run_without_depth_and_list_their_data(
     assert config["stage"] == "refine" and config["settings"]["num_salient"] == 12
     metrics = (tmp_path / "pose" / "metrics.csv").read_text()
     assert "val_ate" in metrics.splitlines()[0]
+
+
+def _with_photo_flow(recipe, weight: float = 1.0):
+    pose = replace(recipe.pose, photo_flow=PhotoFlowConfig(stage=recipe.flow, weight=weight))
+    return replace(recipe, pose=pose)
+
+
+def test_the_photo_flow_term_adds_the_homography_loss_of_the_photos(
+    sequence_root: Path, photo_folder: Path
+) -> None:
+    sequences = read_training_sequences(sequence_root / "train")
+    model = random_network(MICRO_RECIPE.network, seed=1)
+    recipe = _with_photo_flow(MICRO_RECIPE, weight=0.5)
+    plain = PoseTask(model, MICRO_RECIPE.pose, sequences, [], DistInfo())
+    mixed = PoseTask(model, recipe.pose, sequences, [], DistInfo(), photo_folder)
+    photos = PretrainTask(model, recipe.flow, photo_folder)
+
+    def seeded(task):
+        torch.use_deterministic_algorithms(True)
+        try:
+            return task.sample_loss(3, 0, torch.Generator().manual_seed(7))
+        finally:
+            torch.use_deterministic_algorithms(False)
+
+    a, b = seeded(plain), seeded(mixed)
+    # The pose unroll draws from the generator first, so the pose part is unchanged; the
+    # homography sample then continues the same generator.
+    assert b.metrics["loss"] == a.metrics["loss"]
+    generator = torch.Generator().manual_seed(7)
+    torch.use_deterministic_algorithms(True)
+    try:
+        plain.sample_loss(3, 0, generator)
+        c = photos.sample_loss(3, 0, generator)
+    finally:
+        torch.use_deterministic_algorithms(False)
+    assert b.metrics["photo_loss"] == pytest.approx(c.metrics["loss"], rel=1e-6)
+    expected = float(a.loss.detach()) + 0.5 * float(c.loss.detach())
+    assert float(b.loss.detach()) == pytest.approx(expected, rel=1e-5)
+    assert c.metrics["flow"] > 0
+
+
+def test_a_photo_flow_stage_lists_its_photos_and_needs_them(
+    sequence_root: Path, photo_folder: Path, tmp_path: Path
+) -> None:
+    recipe = _with_photo_flow(_short(steps=2))
+    data = sequence_root / "train"
+    with pytest.raises(TrainingError, match="photos"):
+        run_pose_stage(recipe, "pose", data, tmp_path / "none")
+    result = run_pose_stage(recipe, "pose", data, tmp_path / "pose", photos=photo_folder)
+    assert result.weights.is_file()
+    manifest = json.loads((tmp_path / "pose" / "manifest.json").read_text())
+    assert len(manifest["photos"]) == 4 and len(manifest["sequences"]) == 2
+    header = (tmp_path / "pose" / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"loss", "photo_loss", "photo_flow"} <= set(header)
 
 
 def test_manifest_holds_no_evaluation_sequence(photo_folder: Path, tmp_path: Path) -> None:

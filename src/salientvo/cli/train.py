@@ -53,6 +53,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="stop (with a checkpoint) after this many steps; continue later with --resume",
     )
+    p.add_argument(
+        "--photos",
+        type=Path,
+        default=None,
+        help="pose/refine: photos for the recipe's homography flow term (small-photoflow)",
+    )
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     p.set_defaults(handler=main)
 
@@ -108,6 +114,7 @@ def main(args: argparse.Namespace) -> int:
                 progress,
                 device,
                 args.stop_after,
+                args.photos,
             )
     except (
         TrainingError,

@@ -114,6 +114,25 @@ class ClipConfig:
 
 
 @dataclass(frozen=True)
+class PhotoFlowConfig:
+    """A homography flow term kept in pose-only training (not in the paper: label-free).
+
+    Each step adds ``weight`` × the flow pre-training loss (eq. 8) of one homography sample
+    of the photos (``stage``'s settings) to the pose loss, so that the flow learnt on real
+    photos is not unlearnt on rendered sequences.
+    """
+
+    stage: HomographyStageConfig
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.stage.sub_stage != "flow":
+            raise ValueError("the photo flow term uses a flow sub-stage's settings")
+        if self.weight <= 0:
+            raise ValueError("the photo flow weight must be positive")
+
+
+@dataclass(frozen=True)
 class PoseStageConfig:
     """Pose-only training (paper §III-D) and salient refining (§III-E): the odometry
     unrolled over a clip, DPVO's schedule (8 frames, then one more per update)."""
@@ -143,6 +162,8 @@ class PoseStageConfig:
     #: it at the previous frame's pose, as DPVO's training does
     translation_damping: float = 0.0
     rotation_damping: float = 0.0
+    #: the homography flow term on photos (None: the paper's pose loss alone)
+    photo_flow: PhotoFlowConfig | None = None
 
     def __post_init__(self) -> None:
         if not 2 <= self.init_frames <= self.clip.frames:
@@ -265,6 +286,25 @@ def _small_prior() -> Recipe:
 SMALL_PRIOR_RECIPE = _small_prior()
 
 
+def _small_photoflow() -> Recipe:
+    """`small` with five times the flow pre-training (3,000 steps: it was still improving
+    at 600), half the pose steps, and the flow term on photos kept in the pose and refining
+    stages (:class:`PhotoFlowConfig`), so that pose training on rendered sequences does not
+    undo what the photos taught."""
+    s = SMALL_RECIPE
+    flow = replace(s.flow, optim=replace(s.flow.optim, steps=5 * s.flow.optim.steps))
+    photo_flow = PhotoFlowConfig(stage=flow, weight=1.0)
+    # Half `small`'s pose steps: it starts from a better flow, and pose training on the
+    # rendered sequences is what drifts from the real photos.
+    pose_optim = replace(s.pose.optim, steps=s.pose.optim.steps // 2)
+    pose = replace(s.pose, optim=pose_optim, photo_flow=photo_flow)
+    refine = replace(s.refine, photo_flow=photo_flow)
+    return replace(s, name="small-photoflow", flow=flow, pose=pose, refine=refine)
+
+
+SMALL_PHOTOFLOW_RECIPE = _small_photoflow()
+
+
 def _micro() -> Recipe:
     """Minutes per stage on a CPU: for tests and the ablation."""
     s = SMALL_RECIPE
@@ -311,5 +351,12 @@ MICRO_RECIPE = _micro()
 
 RECIPES: dict[str, Recipe] = {
     r.name: r
-    for r in (PAPER_RECIPE, SMALL_RECIPE, SMALL_EXTEND_RECIPE, SMALL_PRIOR_RECIPE, MICRO_RECIPE)
+    for r in (
+        PAPER_RECIPE,
+        SMALL_RECIPE,
+        SMALL_EXTEND_RECIPE,
+        SMALL_PRIOR_RECIPE,
+        SMALL_PHOTOFLOW_RECIPE,
+        MICRO_RECIPE,
+    )
 }

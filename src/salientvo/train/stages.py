@@ -179,9 +179,15 @@ class PoseTask:
         sequences: list[ImageSequence],
         validation: list[ImageSequence],
         info: DistInfo,
+        photos: str | os.PathLike[str] | None = None,
     ) -> None:
         self.model = model
         self.config = config
+        self.photo_flow: PretrainTask | None = None
+        if config.photo_flow is not None:
+            if photos is None:
+                raise TrainingError("this stage's photo flow term needs photos (--photos)")
+            self.photo_flow = PretrainTask(model, config.photo_flow.stage, photos)
         usable = [s for s in sequences if len(s) >= config.clip.frames]
         if not usable:
             raise DatasetFormatError(
@@ -202,7 +208,14 @@ class PoseTask:
         frames = sample_clip_frames(self.distances[k], self.config.clip, rng)
         clip = load_clip(self.sequences[k], frames, self.config.clip, self.config.augment, rng)
         out = pose_unroll_loss(self.model, clip, self.config, self.schedule.mode, generator)
-        return SampleLoss(out.total, out.log())
+        loss = SampleLoss(out.total, out.log())
+        if self.photo_flow is None:
+            return loss
+        photo = self.photo_flow.sample_loss(step, sample, generator)
+        total = loss.loss + self.config.photo_flow.weight * photo.loss
+        # "loss" stays the pose loss: the scale schedule reads it.
+        metrics = {**loss.metrics, **{f"photo_{k}": v for k, v in photo.metrics.items()}}
+        return SampleLoss(total, metrics)
 
     def after_step(self, step: int, metrics: dict[str, float]) -> dict[str, float]:
         self.schedule.update(step, metrics["loss"], self.config)
@@ -229,7 +242,10 @@ class PoseTask:
                 for s in seqs
             ]
 
-        return {"sequences": describe(self.sequences), "validation": describe(self.validation)}
+        manifest = {"sequences": describe(self.sequences), "validation": describe(self.validation)}
+        if self.photo_flow is not None:
+            manifest.update(self.photo_flow.manifest())
+        return manifest
 
 
 # --------------------------------------------------------------------------- running
@@ -309,8 +325,10 @@ def run_pose_stage(
     progress: Progress | None = None,
     device: torch.device | str = "cpu",
     stop_after: int | None = None,
+    photos: str | os.PathLike[str] | None = None,
 ) -> RunResult:
-    """Pose-only training (``stage="pose"``) or salient refining (``"refine"``)."""
+    """Pose-only training (``stage="pose"``) or salient refining (``"refine"``);
+    ``photos`` feeds the recipe's photo flow term, where it has one."""
     info = info or DistInfo()
     settings = recipe.pose if stage == "pose" else recipe.refine
     sequences = read_training_sequences(data)
@@ -319,7 +337,7 @@ def run_pose_stage(
     if any(s.image_paths[0].resolve() in train_names for s in held_out):
         raise TrainingError("a validation sequence is also a training sequence")
     model = _initial_model(recipe, init, settings.optim.seed).to(device)
-    task = PoseTask(model, settings, sequences, held_out, info)
+    task = PoseTask(model, settings, sequences, held_out, info, photos)
     run_dir = Path(out)
     if info.is_main:
         _write_run_files(run_dir, recipe, stage, settings, task)
