@@ -128,26 +128,18 @@ def test_the_photo_flow_term_adds_the_homography_loss_of_the_photos(
     recipe = _with_photo_flow(MICRO_RECIPE, weight=0.5)
     plain = PoseTask(model, MICRO_RECIPE.pose, sequences, [], DistInfo())
     mixed = PoseTask(model, recipe.pose, sequences, [], DistInfo(), photo_folder)
-    photos = PretrainTask(model, recipe.flow, photo_folder)
-
-    def seeded(task):
-        torch.use_deterministic_algorithms(True)
-        try:
-            return task.sample_loss(3, 0, torch.Generator().manual_seed(7))
-        finally:
-            torch.use_deterministic_algorithms(False)
-
-    a, b = seeded(plain), seeded(mixed)
-    # The pose unroll draws from the generator first, so the pose part is unchanged; the
-    # homography sample then continues the same generator.
-    assert b.metrics["loss"] == a.metrics["loss"]
-    generator = torch.Generator().manual_seed(7)
+    photos = PretrainTask(model, recipe.flow, photo_folder, recipe.pose.optim.batch_size)
     torch.use_deterministic_algorithms(True)
     try:
+        a = plain.sample_loss(3, 0, torch.Generator().manual_seed(7))
+        b = mixed.sample_loss(3, 0, torch.Generator().manual_seed(7))
+        # The pose unroll draws from the generator first; the homography sample continues it.
+        generator = torch.Generator().manual_seed(7)
         plain.sample_loss(3, 0, generator)
         c = photos.sample_loss(3, 0, generator)
     finally:
         torch.use_deterministic_algorithms(False)
+    assert b.metrics["loss"] == a.metrics["loss"]  # the pose part is unchanged
     assert b.metrics["photo_loss"] == pytest.approx(c.metrics["loss"], rel=1e-6)
     expected = float(a.loss.detach()) + 0.5 * float(c.loss.detach())
     assert float(b.loss.detach()) == pytest.approx(expected, rel=1e-5)

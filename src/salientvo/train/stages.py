@@ -59,18 +59,26 @@ Progress = Callable[[int, int, dict[str, float]], None]
 
 
 class PretrainTask:
+    """Homography samples of the photos; ``samples_per_step`` (default: the stage's batch
+    size) numbers them, so that a pose stage borrowing this task never draws one twice."""
+
     def __init__(
-        self, model: SalientVONet, config: HomographyStageConfig, photos: str | os.PathLike[str]
+        self,
+        model: SalientVONet,
+        config: HomographyStageConfig,
+        photos: str | os.PathLike[str],
+        samples_per_step: int | None = None,
     ) -> None:
         self.model = model
         self.config = config
+        self.samples_per_step = samples_per_step or config.optim.batch_size
         self.dataset = HomographyDataset(photos, config.homography, seed=config.optim.seed)
 
     def parameters(self) -> list[torch.nn.Parameter]:
         return trained_parameters(self.model, self.config)
 
     def sample_loss(self, step: int, sample: int, generator: torch.Generator) -> SampleLoss:
-        index = step * self.config.optim.batch_size + sample
+        index = step * self.samples_per_step + sample
         n = len(self.dataset.paths)
         order = np.random.default_rng([self.config.optim.seed, index // n]).permutation(n)
         out = pretrain_loss(
@@ -187,7 +195,9 @@ class PoseTask:
         if config.photo_flow is not None:
             if photos is None:
                 raise TrainingError("this stage's photo flow term needs photos (--photos)")
-            self.photo_flow = PretrainTask(model, config.photo_flow.stage, photos)
+            self.photo_flow = PretrainTask(
+                model, config.photo_flow.stage, photos, config.optim.batch_size
+            )
         usable = [s for s in sequences if len(s) >= config.clip.frames]
         if not usable:
             raise DatasetFormatError(
