@@ -64,6 +64,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"folder of photos for textures (default {DEFAULT_PHOTOS} if present)",
     )
     p.add_argument(
+        "--finishes",
+        type=float,
+        default=0.0,
+        help="fraction of surfaces drawn with procedural building finishes (painted plaster, "
+        "ceiling panels, floor tiles), in [0, 1] (default 0)",
+    )
+    p.add_argument(
         "--sequences",
         type=int,
         default=1,
@@ -106,6 +113,7 @@ def _config(args: argparse.Namespace) -> SynthConfig:
         width=width,
         height=height,
         photos=str(photos.resolve()) if photos is not None else None,
+        finishes=args.finishes,
     )
 
 

@@ -141,6 +141,9 @@ def box_quads(lo, hi, texture: int, texels_per_metre: float, flat=None) -> list[
 class SceneOptions:
     #: fraction of surfaces drawn in a flat colour (the "large textureless surfaces" effect)
     textureless_fraction: float = 0.0
+    #: fraction of surfaces drawn with a procedural building finish (painted plaster,
+    #: panels, floor tiles, ...: see ``textures``)
+    finish_fraction: float = 0.0
     #: length of a street scene (metres); None draws one at random
     street_length_m: float | None = None
 
@@ -148,6 +151,9 @@ class SceneOptions:
 def _surface(rng: np.random.Generator, textures: TextureLibrary, options: SceneOptions):
     """A texture index and, for a textureless surface, its flat colour."""
     index = textures.pick(rng)
+    # Drawn only when asked, so that scenes without finishes stay as they were.
+    if options.finish_fraction > 0 and rng.random() < options.finish_fraction:
+        return textures.pick_finish(rng), None
     if rng.random() < options.textureless_fraction:
         grey = float(rng.uniform(0.35, 0.85))
         tint = rng.uniform(-0.05, 0.05, 3)

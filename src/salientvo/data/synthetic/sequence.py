@@ -46,6 +46,9 @@ COMPLETE_FILE = ".complete"
 #: a street is this much longer than the distance driven (metres)
 STREET_MARGIN_M = 40.0
 PREVIEW_FRAMES = 8
+#: SynthConfig fields added after sequences were first rendered: written to the config file
+#: only when they differ from their default
+OPTIONAL_SINCE_FIRST_RELEASE = ("finishes",)
 
 
 @dataclass(frozen=True)
@@ -63,8 +66,13 @@ class SynthConfig:
     #: a folder of photographs for textures (None: bundled and procedural textures)
     photos: str | None = None
     texture_count: int = 48
+    #: fraction of surfaces drawn with procedural building finishes (pale plaster, panels,
+    #: floor tiles: the look of real interiors), in [0, 1]
+    finishes: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.finishes <= 1.0:
+            raise ValueError(f"finishes must be in [0, 1], got {self.finishes}")
         if self.frames < 1:
             raise ValueError(f"frames must be positive, got {self.frames}")
         if self.width < 16 or self.height < 16:
@@ -84,6 +92,9 @@ class SynthConfig:
         data = asdict(self)
         data["scene"] = str(self.scene)
         data["motion"]["kind"] = str(self.motion.kind)
+        for name in OPTIONAL_SINCE_FIRST_RELEASE:
+            if data[name] == getattr(SynthConfig, name):
+                del data[name]  # so that folders rendered before the field stay valid caches
         return json.dumps(data, indent=2, sort_keys=True)
 
     @staticmethod
@@ -113,7 +124,11 @@ def _scene_options(config: SynthConfig) -> SceneOptions:
     if SceneFamily(config.scene) is SceneFamily.STREET:
         duration = config.frames / config.motion.fps
         length = config.motion.speed * duration + STREET_MARGIN_M
-    return SceneOptions(textureless_fraction=config.effects.textureless, street_length_m=length)
+    return SceneOptions(
+        textureless_fraction=config.effects.textureless,
+        finish_fraction=config.finishes,
+        street_length_m=length,
+    )
 
 
 def _prepare(out: Path, config: SynthConfig, overwrite: bool) -> bool:

@@ -6,6 +6,12 @@ sample images bundled inside scikit-image's wheel (read from disk, nothing downl
 procedural textures (multi-octave value noise, bricks, tiles, stripes), so that a fresh
 clone renders with no data at all.
 
+Procedural *building finishes* are always in the library too, kept apart from the other
+surfaces: painted plaster, ceiling panels, floor tiles, walls with a rail or skirting band,
+terrazzo. They are what most of a real building's interior looks like (pale, nearly
+uniform surfaces whose only features are seams, grout lines and edges) and what photo
+textures lack; a scene draws them only when asked (``SceneOptions.finish_fraction``).
+
 Every texture is stored with a mip-map pyramid (each level half the size of the last) so
 the renderer can sample far surfaces without aliasing.
 """
@@ -32,6 +38,15 @@ BUNDLED_SKIMAGE_IMAGES = (
     "motorcycle_left.png", "hubble_deep_field.jpg", "color.png", "horse.png",
 )  # fmt: skip
 PROCEDURAL_SIZE = 256
+#: how many building-finish textures a library holds
+FINISH_COUNT = 10
+#: seed stream of the finishes, apart from the other procedural textures' (which it leaves
+#: unchanged)
+FINISH_STREAM = 23
+#: seam, grout and band-edge width of the finishes (texels of a PROCEDURAL_SIZE texture)
+SEAM_TEXELS = 2.0
+#: side of a terrazzo chip (texels)
+CHIP_TEXELS = 2
 
 
 @dataclass(frozen=True)
@@ -129,6 +144,101 @@ def _stripes(rng: np.random.Generator, size: int) -> np.ndarray:
     return _colourise(rng, np.clip(grey, 0, 1).astype(np.float32))
 
 
+def _pale_colour(rng: np.random.Generator) -> np.ndarray:
+    """A light, weakly saturated paint colour (RGB in [0, 1])."""
+    value = rng.uniform(0.62, 0.95)
+    hue = rng.random(3)
+    saturation = rng.uniform(0.0, 0.2)
+    return (value * (1.0 - saturation * (1.0 - hue))).astype(np.float32)
+
+
+def _grid_lines(size: int, cells: int, axis: int | None = None) -> np.ndarray:
+    """(size, size) mask of the seams of a ``cells`` × ``cells`` grid (tileable); ``axis``
+    0 or 1 keeps only the lines across that axis."""
+    coords = np.arange(size, dtype=np.float32)
+    pitch = size / cells
+    line = (coords % pitch) < SEAM_TEXELS
+    rows, cols = line[:, None].repeat(size, 1), line[None, :].repeat(size, 0)
+    if axis == 0:
+        return rows
+    if axis == 1:
+        return cols
+    return rows | cols
+
+
+def _paint(rng: np.random.Generator, size: int) -> np.ndarray:
+    """Painted plaster: one pale colour with a faint, low-frequency unevenness."""
+    colour = _pale_colour(rng)
+    unevenness = 1.0 + 0.04 * (_value_noise(rng, size, octaves=3) - 0.5)
+    return np.clip(colour[None, None] * unevenness[..., None], 0, 1).astype(np.float32)
+
+
+def _panels(rng: np.random.Generator, size: int) -> np.ndarray:
+    """Suspended-ceiling or wall panels: pale squares, each a shade apart, dark seams."""
+    cells = int(rng.integers(2, 7))
+    pitch = size / cells
+    yy, xx = np.mgrid[0:size, 0:size]
+    cell = (yy // pitch).astype(int) * cells + (xx // pitch).astype(int)
+    shade = 1.0 + 0.03 * rng.standard_normal(cells * cells).astype(np.float32)
+    grey = shade[cell] * (1.0 + 0.02 * (_value_noise(rng, size, octaves=3) - 0.5))
+    grey = np.where(_grid_lines(size, cells), rng.uniform(0.55, 0.8), grey)
+    return np.clip(_pale_colour(rng)[None, None] * grey[..., None], 0, 1).astype(np.float32)
+
+
+def _floor_tiles(rng: np.random.Generator, size: int) -> np.ndarray:
+    """Floor tiles: per-tile tone, a speckle, grout lines darker or lighter than the tile."""
+    cells = int(rng.integers(3, 11))
+    pitch = size / cells
+    yy, xx = np.mgrid[0:size, 0:size]
+    cell = (yy // pitch).astype(int) * cells + (xx // pitch).astype(int)
+    tone = 1.0 + 0.05 * rng.standard_normal(cells * cells).astype(np.float32)
+    speckle = 0.04 * (rng.random((size, size)).astype(np.float32) - 0.5)
+    grout = rng.choice([rng.uniform(0.45, 0.7), rng.uniform(1.05, 1.2)])
+    grey = np.where(_grid_lines(size, cells), grout, tone[cell] + speckle)
+    return np.clip(_pale_colour(rng)[None, None] * grey[..., None], 0, 1).astype(np.float32)
+
+
+def _banded_wall(rng: np.random.Generator, size: int) -> np.ndarray:
+    """A painted wall with a horizontal band (a hand rail, a dado or skirting strip) of
+    another colour, edged by thin lines."""
+    wall = _paint(rng, size)
+    rows = np.arange(size)
+    start = int(rng.integers(0, size))
+    width = int(rng.uniform(0.05, 0.2) * size)
+    band = ((rows - start) % size) < width
+    edges = (((rows - start) % size) < SEAM_TEXELS) | (
+        np.abs(((rows - start) % size) - width) < SEAM_TEXELS
+    )
+    band_colour = _pale_colour(rng) * rng.uniform(0.6, 1.0)
+    wall[band] = band_colour
+    wall[edges] *= 0.6
+    return np.clip(wall, 0, 1).astype(np.float32)
+
+
+def _terrazzo(rng: np.random.Generator, size: int) -> np.ndarray:
+    """Terrazzo or speckled linoleum: a pale ground with sparse small chips."""
+    base = _paint(rng, size)
+    chips = rng.random((size // CHIP_TEXELS, size // CHIP_TEXELS)) < rng.uniform(0.02, 0.08)
+    chips = np.kron(chips, np.ones((CHIP_TEXELS, CHIP_TEXELS), bool))
+    base[chips] *= rng.uniform(0.75, 0.9)
+    return np.clip(base, 0, 1).astype(np.float32)
+
+
+FINISH_MAKERS = (_paint, _panels, _floor_tiles, _banded_wall, _terrazzo)
+
+
+def finish_textures(
+    seed: int, count: int = FINISH_COUNT, size: int = PROCEDURAL_SIZE
+) -> list[Texture]:
+    """Procedural building finishes (every kind of ``FINISH_MAKERS`` in turn), seeded."""
+    rng = np.random.default_rng([seed, FINISH_STREAM])
+    return [
+        Texture.from_rgb(f"finish-{FINISH_MAKERS[i % len(FINISH_MAKERS)].__name__[1:]}-{i}",
+                         FINISH_MAKERS[i % len(FINISH_MAKERS)](rng, size))
+        for i in range(count)
+    ]  # fmt: skip
+
+
 def sky_texture(seed: int, size: int = PROCEDURAL_SIZE) -> Texture:
     """Clouds over a blue sky: value noise blended between blue and white."""
     rng = np.random.default_rng([seed, 99])
@@ -189,8 +299,11 @@ def photo_textures(folder: str | os.PathLike[str], limit: int, seed: int) -> lis
 
 @dataclass(frozen=True)
 class TextureLibrary:
+    """Surface textures, then ``finish_count`` building finishes, then the sky (last)."""
+
     textures: tuple[Texture, ...]
     source: str
+    finish_count: int = 0
 
     @property
     def sky(self) -> int:
@@ -200,23 +313,39 @@ class TextureLibrary:
     def __len__(self) -> int:
         return len(self.textures)
 
+    @property
+    def surface_count(self) -> int:
+        return len(self.textures) - 1 - self.finish_count
+
     def pick(self, rng: np.random.Generator) -> int:
-        """A random surface texture (never the sky)."""
-        return int(rng.integers(len(self.textures) - 1))
+        """A random surface texture (never a finish or the sky)."""
+        return int(rng.integers(self.surface_count))
+
+    def pick_finish(self, rng: np.random.Generator) -> int:
+        """A random building finish."""
+        if self.finish_count == 0:
+            raise ValueError("this texture library has no building finishes")
+        return self.surface_count + int(rng.integers(self.finish_count))
 
     @staticmethod
     def build(photos: str | os.PathLike[str] | None, seed: int, limit: int = 48) -> TextureLibrary:
         """Photos from ``photos`` when it is a folder with images, else the bundled images;
-        procedural textures are always mixed in (a quarter of the library)."""
+        procedural textures are always mixed in (a quarter of the library), and the
+        building finishes kept apart."""
         procedural = procedural_textures(seed, count=max(4, limit // 4))
-        sky = sky_texture(seed)
+        tail = [*finish_textures(seed), sky_texture(seed)]
+        finishes = len(tail) - 1
         if photos is not None and Path(photos).is_dir():
             photo = photo_textures(photos, limit, seed)
             if photo:
-                return TextureLibrary(tuple([*photo, *procedural, sky]), f"photos:{photos}")
+                return TextureLibrary(
+                    tuple([*photo, *procedural, *tail]), f"photos:{photos}", finishes
+                )
         bundled = bundled_textures()
         if bundled:
             return TextureLibrary(
-                tuple([*bundled, *procedural, sky]), "scikit-image bundled images"
+                tuple([*bundled, *procedural, *tail]), "scikit-image bundled images", finishes
             )
-        return TextureLibrary(tuple([*procedural_textures(seed, count=limit), sky]), "procedural")
+        return TextureLibrary(
+            tuple([*procedural_textures(seed, count=limit), *tail]), "procedural", finishes
+        )
