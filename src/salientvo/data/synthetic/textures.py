@@ -152,18 +152,11 @@ def _pale_colour(rng: np.random.Generator) -> np.ndarray:
     return (value * (1.0 - saturation * (1.0 - hue))).astype(np.float32)
 
 
-def _grid_lines(size: int, cells: int, axis: int | None = None) -> np.ndarray:
-    """(size, size) mask of the seams of a ``cells`` × ``cells`` grid (tileable); ``axis``
-    0 or 1 keeps only the lines across that axis."""
+def _grid_lines(size: int, cells: int) -> np.ndarray:
+    """(size, size) mask of the seams of a ``cells`` × ``cells`` grid (tileable)."""
     coords = np.arange(size, dtype=np.float32)
-    pitch = size / cells
-    line = (coords % pitch) < SEAM_TEXELS
-    rows, cols = line[:, None].repeat(size, 1), line[None, :].repeat(size, 0)
-    if axis == 0:
-        return rows
-    if axis == 1:
-        return cols
-    return rows | cols
+    line = (coords % (size / cells)) < SEAM_TEXELS
+    return line[:, None] | line[None, :]
 
 
 def _paint(rng: np.random.Generator, size: int) -> np.ndarray:
@@ -199,8 +192,8 @@ def _floor_tiles(rng: np.random.Generator, size: int) -> np.ndarray:
 
 
 def _banded_wall(rng: np.random.Generator, size: int) -> np.ndarray:
-    """A painted wall with a horizontal band (a hand rail, a dado or skirting strip) of
-    another colour, edged by thin lines."""
+    """A painted wall with a band (a hand rail, a dado or skirting strip) of another
+    colour along the texture's rows, edged by thin lines."""
     wall = _paint(rng, size)
     rows = np.arange(size)
     start = int(rng.integers(0, size))
@@ -232,11 +225,11 @@ def finish_textures(
 ) -> list[Texture]:
     """Procedural building finishes (every kind of ``FINISH_MAKERS`` in turn), seeded."""
     rng = np.random.default_rng([seed, FINISH_STREAM])
-    return [
-        Texture.from_rgb(f"finish-{FINISH_MAKERS[i % len(FINISH_MAKERS)].__name__[1:]}-{i}",
-                         FINISH_MAKERS[i % len(FINISH_MAKERS)](rng, size))
-        for i in range(count)
-    ]  # fmt: skip
+    out = []
+    for i in range(count):
+        maker = FINISH_MAKERS[i % len(FINISH_MAKERS)]
+        out.append(Texture.from_rgb(f"finish-{maker.__name__.lstrip('_')}-{i}", maker(rng, size)))
+    return out
 
 
 def sky_texture(seed: int, size: int = PROCEDURAL_SIZE) -> Texture:
