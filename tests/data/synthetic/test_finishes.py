@@ -16,7 +16,7 @@ from salientvo.data.tartanair import read_tartanair
 
 @pytest.fixture(scope="module")
 def library() -> TextureLibrary:
-    return TextureLibrary.build(None, seed=0)
+    return TextureLibrary.build(None, seed=0, with_finishes=True)
 
 
 #: a brightness step between neighbouring texels below which a texture counts as flat
@@ -43,7 +43,8 @@ def test_finishes_sit_between_the_surfaces_and_the_sky(library):
 
 
 def test_a_library_without_finishes_refuses_to_draw_one():
-    plain = TextureLibrary(tuple(finish_textures(0, count=2)), "test", finish_count=0)
+    plain = TextureLibrary.build(None, seed=0)
+    assert plain.finish_count == 0
     with pytest.raises(ValueError, match="no building finishes"):
         plain.pick_finish(np.random.default_rng(0))
 

@@ -180,7 +180,12 @@ def render_sequence(
     out = Path(out)
     if _prepare(out, config, overwrite):
         return RenderedSequence(out, config.frames, 0)
-    textures = TextureLibrary.build(config.photos, seed=config.seed, limit=config.texture_count)
+    textures = TextureLibrary.build(
+        config.photos,
+        seed=config.seed,
+        limit=config.texture_count,
+        with_finishes=config.finishes > 0,
+    )
     scene = build_scene(config.scene, textures, seed=config.seed, options=_scene_options(config))
     path = generate_path(scene, config.motion, config.frames, seed=config.seed + 1)
     camera = config.camera()

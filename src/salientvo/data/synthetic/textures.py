@@ -6,7 +6,7 @@ sample images bundled inside scikit-image's wheel (read from disk, nothing downl
 procedural textures (multi-octave value noise, bricks, tiles, stripes), so that a fresh
 clone renders with no data at all.
 
-Procedural *building finishes* are always in the library too, kept apart from the other
+Procedural *building finishes* can be in the library too, kept apart from the other
 surfaces: painted plaster, ceiling panels, floor tiles, walls with a rail or skirting band,
 terrazzo. They are what most of a real building's interior looks like (pale, nearly
 uniform surfaces whose only features are seams, grout lines and edges) and what photo
@@ -159,6 +159,18 @@ def _grid_lines(size: int, cells: int) -> np.ndarray:
     return line[:, None] | line[None, :]
 
 
+def _grid_cells(size: int, cells: int) -> np.ndarray:
+    """(size, size) index of the cell of a ``cells`` × ``cells`` grid each texel lies in."""
+    pitch = size / cells
+    yy, xx = np.mgrid[0:size, 0:size]
+    return (yy // pitch).astype(int) * cells + (xx // pitch).astype(int)
+
+
+def _tinted(rng: np.random.Generator, grey: np.ndarray) -> np.ndarray:
+    """A (size, size) brightness map in a pale paint colour, RGB in [0, 1]."""
+    return np.clip(_pale_colour(rng)[None, None] * grey[..., None], 0, 1).astype(np.float32)
+
+
 def _paint(rng: np.random.Generator, size: int) -> np.ndarray:
     """Painted plaster: one pale colour with a faint, low-frequency unevenness."""
     colour = _pale_colour(rng)
@@ -169,39 +181,32 @@ def _paint(rng: np.random.Generator, size: int) -> np.ndarray:
 def _panels(rng: np.random.Generator, size: int) -> np.ndarray:
     """Suspended-ceiling or wall panels: pale squares, each a shade apart, dark seams."""
     cells = int(rng.integers(2, 7))
-    pitch = size / cells
-    yy, xx = np.mgrid[0:size, 0:size]
-    cell = (yy // pitch).astype(int) * cells + (xx // pitch).astype(int)
     shade = 1.0 + 0.03 * rng.standard_normal(cells * cells).astype(np.float32)
-    grey = shade[cell] * (1.0 + 0.02 * (_value_noise(rng, size, octaves=3) - 0.5))
+    grey = shade[_grid_cells(size, cells)]
+    grey = grey * (1.0 + 0.02 * (_value_noise(rng, size, octaves=3) - 0.5))
     grey = np.where(_grid_lines(size, cells), rng.uniform(0.55, 0.8), grey)
-    return np.clip(_pale_colour(rng)[None, None] * grey[..., None], 0, 1).astype(np.float32)
+    return _tinted(rng, grey)
 
 
 def _floor_tiles(rng: np.random.Generator, size: int) -> np.ndarray:
     """Floor tiles: per-tile tone, a speckle, grout lines darker or lighter than the tile."""
     cells = int(rng.integers(3, 11))
-    pitch = size / cells
-    yy, xx = np.mgrid[0:size, 0:size]
-    cell = (yy // pitch).astype(int) * cells + (xx // pitch).astype(int)
     tone = 1.0 + 0.05 * rng.standard_normal(cells * cells).astype(np.float32)
     speckle = 0.04 * (rng.random((size, size)).astype(np.float32) - 0.5)
     grout = rng.choice([rng.uniform(0.45, 0.7), rng.uniform(1.05, 1.2)])
-    grey = np.where(_grid_lines(size, cells), grout, tone[cell] + speckle)
-    return np.clip(_pale_colour(rng)[None, None] * grey[..., None], 0, 1).astype(np.float32)
+    grey = np.where(_grid_lines(size, cells), grout, tone[_grid_cells(size, cells)] + speckle)
+    return _tinted(rng, grey)
 
 
 def _banded_wall(rng: np.random.Generator, size: int) -> np.ndarray:
     """A painted wall with a band (a hand rail, a dado or skirting strip) of another
     colour along the texture's rows, edged by thin lines."""
     wall = _paint(rng, size)
-    rows = np.arange(size)
     start = int(rng.integers(0, size))
     width = int(rng.uniform(0.05, 0.2) * size)
-    band = ((rows - start) % size) < width
-    edges = (((rows - start) % size) < SEAM_TEXELS) | (
-        np.abs(((rows - start) % size) - width) < SEAM_TEXELS
-    )
+    into_band = (np.arange(size) - start) % size  # rows counted from the band's top edge
+    band = into_band < width
+    edges = (into_band < SEAM_TEXELS) | (np.abs(into_band - width) < SEAM_TEXELS)
     band_colour = _pale_colour(rng) * rng.uniform(0.6, 1.0)
     wall[band] = band_colour
     wall[edges] *= 0.6
@@ -321,12 +326,18 @@ class TextureLibrary:
         return self.surface_count + int(rng.integers(self.finish_count))
 
     @staticmethod
-    def build(photos: str | os.PathLike[str] | None, seed: int, limit: int = 48) -> TextureLibrary:
+    def build(
+        photos: str | os.PathLike[str] | None,
+        seed: int,
+        limit: int = 48,
+        with_finishes: bool = False,
+    ) -> TextureLibrary:
         """Photos from ``photos`` when it is a folder with images, else the bundled images;
-        procedural textures are always mixed in (a quarter of the library), and the
-        building finishes kept apart."""
+        procedural textures are always mixed in (a quarter of the library); the building
+        finishes, kept apart, only ``with_finishes`` (the other textures are the same
+        either way)."""
         procedural = procedural_textures(seed, count=max(4, limit // 4))
-        tail = [*finish_textures(seed), sky_texture(seed)]
+        tail = [*(finish_textures(seed) if with_finishes else []), sky_texture(seed)]
         finishes = len(tail) - 1
         if photos is not None and Path(photos).is_dir():
             photo = photo_textures(photos, limit, seed)
