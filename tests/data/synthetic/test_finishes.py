@@ -10,6 +10,7 @@ from salientvo.data.synthetic.textures import (
     FINISH_MAKERS,
     TextureLibrary,
     finish_textures,
+    flat_share,
 )
 from salientvo.data.tartanair import read_tartanair
 
@@ -17,18 +18,6 @@ from salientvo.data.tartanair import read_tartanair
 @pytest.fixture(scope="module")
 def library() -> TextureLibrary:
     return TextureLibrary.build(None, seed=0, with_finishes=True)
-
-
-#: a brightness step between neighbouring texels below which a texture counts as flat
-FLAT_STEP = 0.03
-
-
-def flat_share(image: np.ndarray) -> float:
-    """The share of texels whose brightness steps to a neighbour by less than FLAT_STEP."""
-    grey = image.astype(np.float64).mean(axis=-1)
-    step_x = np.abs(np.diff(grey, axis=1))[:-1]
-    step_y = np.abs(np.diff(grey, axis=0))[:, :-1]
-    return float((np.maximum(step_x, step_y) < FLAT_STEP).mean())
 
 
 def test_finishes_sit_between_the_surfaces_and_the_sky(library):

@@ -223,6 +223,17 @@ def _terrazzo(rng: np.random.Generator, size: int) -> np.ndarray:
 
 
 FINISH_MAKERS = (_paint, _panels, _floor_tiles, _banded_wall, _terrazzo)
+#: a brightness step to a neighbouring texel below which a texel counts as flat
+FLAT_STEP = 0.03
+
+
+def flat_share(image: np.ndarray, step: float = FLAT_STEP) -> float:
+    """The share of an RGB image's texels (values in [0, 1]) whose brightness steps to
+    the right and the lower neighbour by less than ``step``: how featureless it is."""
+    grey = image.astype(np.float64).mean(axis=-1)
+    step_x = np.abs(np.diff(grey, axis=1))[:-1]
+    step_y = np.abs(np.diff(grey, axis=0))[:, :-1]
+    return float((np.maximum(step_x, step_y) < step).mean())
 
 
 def finish_textures(
