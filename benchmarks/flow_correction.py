@@ -1,0 +1,69 @@
+"""How far networks correct displaced reprojections, without the bundle adjustment.
+
+    PYTHONPATH=. python benchmarks/flow_correction.py [WEIGHTS ...] [--root DIR]
+        [--patches 64] [--pairs 4] [--gap 1] [--out out/flow_correction]
+
+For each weights file ("shipped" or no argument: the shipped CPU model), the code of
+:mod:`salientvo.eval.flow`: on frame pairs (a, a + gap) of sequences with rendered depth,
+each patch the network selects starts at its true reprojection displaced by 0, 1, 2 or 4
+feature pixels and runs 8 updates (δ applied, hidden state carried). Printed: the median
+distance to the truth after each update. Sequences: ``--root`` (TartanAir layout with
+depth maps), else the motion-model sweep's tuning set, rendered here (`salientvo synth
+--sequences 12 --seed 4 --frames 60 --size 320x240`, photos from ../shared/data/photos
+where present), which no training or validation set of the shipped model uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from salientvo.cli.synth import DEFAULT_PHOTOS
+from salientvo.data.synthetic.sequence import SynthConfig, render_dataset
+from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
+from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
+from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.factory import build_odometry
+
+TUNING_SEED = 4
+TUNING_SEQUENCES = 12
+TUNING_FRAMES = 60
+
+
+def _sequences(root: Path | None, out: Path):
+    if root is None:
+        photos = str(DEFAULT_PHOTOS.resolve()) if DEFAULT_PHOTOS.is_dir() else None
+        base = SynthConfig(
+            frames=TUNING_FRAMES, seed=TUNING_SEED, width=320, height=240, photos=photos
+        )
+        return [read_tartanair(r.path) for r in render_dataset(TUNING_SEQUENCES, base, out)]
+    return [read_tartanair(p) for p in find_tartanair_sequences(root)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("weights", nargs="*", default=["shipped"])
+    parser.add_argument("--root", type=Path, default=None)
+    parser.add_argument("--patches", type=int, default=64, help="patches per frame")
+    parser.add_argument("--pairs", type=int, default=4, help="frame pairs per sequence")
+    parser.add_argument("--gap", type=int, default=1, help="frames between a and b")
+    parser.add_argument("--out", type=Path, default=Path("out/flow_correction"))
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    sequences = _sequences(args.root, args.out / "tuning")
+    config = FlowCorrectionConfig(pairs_per_sequence=args.pairs, frame_gap=args.gap)
+    vo_config = replace(CPU_PRESET, patches_per_frame=args.patches)
+    for weights in args.weights:
+        file = None if weights == "shipped" else weights
+        predictor = build_odometry(vo_config, file).odometry.predictor
+        result = flow_correction(predictor, sequences, config)
+        print(f"\n{weights}: median distance to the truth (feature pixels), {result.patches}")
+        print(f"patches, {len(sequences)} sequences, gap {args.gap}\n")
+        print(result.table(), flush=True)
+
+
+if __name__ == "__main__":
+    main()
