@@ -3,8 +3,10 @@ from dataclasses import replace
 import pytest
 
 from salientvo.train.config import (
+    NEAR_CLIP_POSE_DISTANCE,
     RECIPES,
     SMALL_EXTEND_RECIPE,
+    SMALL_NEAR_RECIPE,
     SMALL_PHOTOFLOW_RECIPE,
     SMALL_PRIOR_RECIPE,
     SMALL_RECIPE,
@@ -13,7 +15,15 @@ from salientvo.train.config import (
 
 
 def test_recipes_are_keyed_by_their_names():
-    names = {"paper", "small", "small-extend", "small-prior", "small-photoflow", "micro"}
+    names = {
+        "paper",
+        "small",
+        "small-extend",
+        "small-prior",
+        "small-photoflow",
+        "small-near",
+        "micro",
+    }
     assert set(RECIPES) == names
     assert all(recipe.name == name for name, recipe in RECIPES.items())
 
@@ -30,6 +40,19 @@ def test_small_extend_differs_from_small_only_in_the_pose_schedule():
         small.flow,
         small.refine,
     )
+
+
+def test_small_near_differs_from_small_only_in_its_clips():
+    small, near = SMALL_RECIPE, SMALL_NEAR_RECIPE
+    for stage in ("pose", "refine"):
+        config = getattr(near, stage)
+        assert config.clip.max_pose_distance == NEAR_CLIP_POSE_DISTANCE
+        assert getattr(small, stage).clip.max_pose_distance > NEAR_CLIP_POSE_DISTANCE
+        same_clip = replace(
+            config.clip, max_pose_distance=getattr(small, stage).clip.max_pose_distance
+        )
+        assert replace(config, clip=same_clip) == getattr(small, stage)
+    assert (near.network, near.feature, near.flow) == (small.network, small.feature, small.flow)
 
 
 def test_small_prior_differs_from_small_extend_only_in_the_motion_prior():

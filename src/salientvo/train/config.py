@@ -304,6 +304,32 @@ def _small_photoflow() -> Recipe:
 
 SMALL_PHOTOFLOW_RECIPE = _small_photoflow()
 
+#: clip frames within this many of the sequence's mean steps of each other: in practice the
+#: next frame or the one after it (see :func:`_small_near`)
+NEAR_CLIP_POSE_DISTANCE = 1.0
+
+
+def _small_near() -> Recipe:
+    """`small` with clips of nearby frames in pose training and refining.
+
+    The renderer's sequences turn 2-7 degrees a frame (median per sequence; TartanAir's
+    hospital about 1), so clips whose frames are up to 8.5 mean steps apart (the paper's
+    setting, on TartanAir) put most of their edges beyond the correlation's reach: at
+    320×240 the median true flow between consecutive clip frames is 7 feature pixels and
+    21 between the other pairs of a clip, against 2.7 and 9 with this recipe. The pose loss
+    cannot be lowered through flow the network cannot see, and in the first 100 steps the
+    network learns to predict δ ≈ 0 instead (`salientvo.eval.flow`, docs/benchmarks.md).
+    """
+    s = SMALL_RECIPE
+    pose_clip = replace(s.pose.clip, max_pose_distance=NEAR_CLIP_POSE_DISTANCE)
+    refine_clip = replace(s.refine.clip, max_pose_distance=NEAR_CLIP_POSE_DISTANCE)
+    pose = replace(s.pose, clip=pose_clip)
+    refine = replace(s.refine, clip=refine_clip)
+    return replace(s, name="small-near", pose=pose, refine=refine)
+
+
+SMALL_NEAR_RECIPE = _small_near()
+
 
 def _micro() -> Recipe:
     """Minutes per stage on a CPU: for tests and the ablation."""
@@ -357,6 +383,7 @@ RECIPES: dict[str, Recipe] = {
         SMALL_EXTEND_RECIPE,
         SMALL_PRIOR_RECIPE,
         SMALL_PHOTOFLOW_RECIPE,
+        SMALL_NEAR_RECIPE,
         MICRO_RECIPE,
     )
 }
