@@ -1,16 +1,25 @@
 """Accuracy of the odometry's geometry with a flow oracle in place of the network.
 
-    PYTHONPATH=. python benchmarks/bench_oracle_vo.py
+    PYTHONPATH=. python benchmarks/bench_oracle_vo.py [--reach PX] [--preset JSON]
 
 For each (scene, motion), a seeded 100-frame synthetic sequence at 320×240 is tracked with
 the CPU preset, the network replaced by the test suite's flow oracle (true reprojections
 from the rendered depth and poses, Σ = 0 where occluded). Prints the ATE after Sim(3)
-alignment, as metres and as a fraction of the path length.
+alignment, as metres and as a fraction of the path length, and the mean rotation error
+over 5 frames (rotation RPE) against the mean rotation over 5 frames.
+
+``--reach PX`` limits the oracle to true reprojections within PX feature pixels of the
+current ones (beyond: δ = 0, Σ = 0), as a network's correlation window limits it;
+``--preset JSON`` overrides fields of the CPU preset, e.g. '{"rotation_damping": 1.0}'.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import math
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -20,7 +29,9 @@ from salientvo.data.synthetic.effects import LIGHTS_PRESET, EffectsConfig
 from salientvo.data.synthetic.motion import MotionConfig
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
-from salientvo.geometry.metrics import absolute_trajectory_error
+from salientvo.geometry.lie import SE3
+from salientvo.geometry.metrics import absolute_trajectory_error, relative_pose_error
+from salientvo.geometry.trajectory import Trajectory
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import VisualOdometry
 
@@ -33,10 +44,30 @@ CASES = (
     ("open", "rotation", EffectsConfig()),
 )
 FRAMES = 100
+RPE_WINDOW = 5
+
+
+def rotation_rpe_deg(reference: Trajectory, estimate: Trajectory) -> tuple[float, float]:
+    """Mean rotation error over RPE_WINDOW frames (all pairs), and the reference's own mean
+    rotation over as many frames (the error of an estimate that never turns); rotations do
+    not depend on a global alignment, so none is applied."""
+    error = relative_pose_error(reference, estimate, RPE_WINDOW, "none", all_pairs=True)
+    still = Trajectory(reference.timestamps, SE3.identity(len(reference), dtype=torch.float64))
+    motion = relative_pose_error(reference, still, RPE_WINDOW, "none", all_pairs=True)
+    return error.rotation_deg.mean, motion.rotation_deg.mean
 
 
 def main() -> None:
-    print("| scene | motion | effects | path m | ATE m | ATE / path |\n|---|---|---|---|---|---|")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reach", type=float, default=math.inf, help="feature pixels")
+    parser.add_argument("--preset", type=json.loads, default={}, help="CPU preset overrides")
+    args = parser.parse_args()
+    preset = replace(CPU_PRESET, **args.preset)
+    print(f"reach {args.reach} px, preset overrides {args.preset}\n")
+    print(
+        "| scene | motion | effects | path m | ATE m | ATE / path | rotation RPE / 5 frames (deg) |"
+    )
+    print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for k, (scene, kind, effects) in enumerate(CASES):
             config = SynthConfig(
@@ -50,17 +81,22 @@ def main() -> None:
             )
             render_sequence(config, Path(tmp) / str(k))
             seq = read_tartanair(Path(tmp) / str(k))
-            vo = VisualOdometry(FlowOracle(seq, CPU_PRESET.patches_per_frame), CPU_PRESET)
+            oracle = FlowOracle(seq, preset.patches_per_frame, reach_px=args.reach)
+            vo = VisualOdometry(oracle, preset)
             K = torch.tensor(seq.calibration.intrinsics)
             for i in range(len(seq)):
                 vo.track(
                     torch.from_numpy(seq.image(i)).permute(2, 0, 1), float(seq.timestamps[i]), K
                 )
-            ate = absolute_trajectory_error(seq.ground_truth, vo.finish(), "sim3").translation.rmse
+            estimate = vo.finish()
+            ate = absolute_trajectory_error(seq.ground_truth, estimate, "sim3").translation.rmse
+            rpe, motion = rotation_rpe_deg(seq.ground_truth, estimate)
             length = seq.ground_truth.path_length()
             name = "lights" if effects == LIGHTS_PRESET else "none"
             share = f"{100 * ate / length:.3f} %"
-            print(f"| {scene} | {kind} | {name} | {length:.1f} | {ate:.4f} | {share} |", flush=True)
+            rotation = f"{rpe:.2f} of {motion:.2f}"
+            row = f"| {scene} | {kind} | {name} | {length:.1f} | {ate:.4f} | {share} | {rotation} |"
+            print(row, flush=True)
 
 
 if __name__ == "__main__":

@@ -2,7 +2,9 @@
 
 It replaces the network: δ moves each edge's reprojected patch centre to the true
 reprojection of that centre (Σ = 1), and Σ = 0 where the centre is occluded in the target
-frame, leaves it, or sits on a depth edge. The odometry's geometry (graph, keyframes,
+frame, leaves it, or sits on a depth edge. With a finite ``reach_px`` it also sees nothing
+(δ = 0, Σ = 0) where the true reprojection is farther than that from the current one: a
+network's correlation window is bounded too. The odometry's geometry (graph, keyframes,
 motion model, bundle adjustment) runs unchanged on top of it.
 """
 
@@ -46,8 +48,11 @@ class FlowOracle:
     hidden_dim = 0
     patch_radius = 1
 
-    def __init__(self, sequence: ImageSequence, num_patches: int) -> None:
+    def __init__(
+        self, sequence: ImageSequence, num_patches: int, reach_px: float = float("inf")
+    ) -> None:
         self.sequence = sequence
+        self.reach_px = reach_px
         self.num_patches = num_patches
         self.T = sequence.ground_truth.T_world_cam.matrix().numpy()
         fx, fy, cx, cy = sequence.calibration.intrinsics
@@ -106,6 +111,7 @@ class FlowOracle:
             )
             ok[sel] &= visible
         target = image_to_feature(torch.as_tensor(target_uv)).numpy()
+        ok &= np.linalg.norm(target - centre_now, axis=1) <= self.reach_px
         delta = np.where(ok[:, None], target - centre_now, 0.0)
         weight = np.repeat(ok[:, None].astype(np.float64), 2, axis=1)
         return FlowPrediction(
