@@ -49,7 +49,8 @@ def main() -> None:
             for s in manifest.get(key, []):
                 target[s["name"]] = {"frames": s["frames"], "folder": Path(s["folder"]).name}
     model = load_weights(runs / "refine" / "weights.safetensors")
-    metadata = {"salientvo.recipe": "small", "salientvo.stages": json.dumps(stages)}
+    recipe = stages["refine"]["recipe"]
+    metadata = {"salientvo.recipe": recipe, "salientvo.stages": json.dumps(stages)}
     save_weights(model, MODELS / CPU_MODEL_FILE, metadata=metadata)
     manifest = {
         "model": CPU_MODEL_FILE,

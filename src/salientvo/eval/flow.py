@@ -25,6 +25,7 @@ import torch
 from salientvo.data.sequence import ImageSequence
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.reprojection import Edges, reproject_patches
+from salientvo.nn.config import FEATURE_STRIDE
 from salientvo.vo.predictor import (
     FlowPredictor,
     FlowRequest,
@@ -116,7 +117,7 @@ def true_reprojection(
     P = 2 * radius + 1
     coords = proj.coords.reshape(M, P, P, 2)
     centre = coords[:, radius, radius]
-    h, w = image_size[0] / 4, image_size[1] / 4
+    h, w = image_size[0] / FEATURE_STRIDE, image_size[1] / FEATURE_STRIDE
     inside = (centre[:, 0] >= 0) & (centre[:, 0] <= w - 1) & (centre[:, 1] >= 0)
     inside &= centre[:, 1] <= h - 1
     # The depth the patch centre has in frame b, against what frame b's depth map shows there.
