@@ -1,16 +1,17 @@
 """How far networks correct displaced reprojections, without the bundle adjustment.
 
     PYTHONPATH=. python benchmarks/flow_correction.py [WEIGHTS ...] [--root DIR]
-        [--patches 64] [--pairs 4] [--gap 1] [--out out/flow_correction]
+        [--patches 64] [--pairs 4] [--gap 1] [--offsets 0 1 2 4] [--out out/flow_correction]
 
 For each weights file ("shipped" or no argument: the shipped CPU model), the code of
 :mod:`salientvo.eval.flow`: on frame pairs (a, a + gap) of sequences with rendered depth,
 each patch the network selects starts at its true reprojection displaced by 0, 1, 2 or 4
-feature pixels and runs 8 updates (δ applied, hidden state carried). Printed: the median
-distance to the truth after each update. Sequences: ``--root`` (TartanAir layout with
-depth maps), else the motion-model sweep's tuning set, rendered here (`salientvo synth
---sequences 12 --seed 4 --frames 60 --size 320x240`, photos from ../shared/data/photos
-where present), which no training or validation set of the shipped model uses.
+(``--offsets``) feature pixels and runs 8 updates (δ applied, hidden state carried).
+Printed: the median distance to the truth after each update. Sequences: ``--root``
+(TartanAir layout with depth maps), else the motion-model sweep's tuning set, rendered
+here (`salientvo synth --sequences 12 --seed 4 --frames 60 --size 320x240`, photos from
+../shared/data/photos where present), which no training or validation set of the shipped
+model uses.
 """
 
 from __future__ import annotations
@@ -50,11 +51,14 @@ def main() -> None:
     parser.add_argument("--patches", type=int, default=64, help="patches per frame")
     parser.add_argument("--pairs", type=int, default=4, help="frame pairs per sequence")
     parser.add_argument("--gap", type=int, default=1, help="frames between a and b")
+    parser.add_argument("--offsets", type=float, nargs="+", default=[0.0, 1.0, 2.0, 4.0])
     parser.add_argument("--out", type=Path, default=Path("out/flow_correction"))
     args = parser.parse_args()
     torch.manual_seed(0)
     sequences = _sequences(args.root, args.out / "tuning")
-    config = FlowCorrectionConfig(pairs_per_sequence=args.pairs, frame_gap=args.gap)
+    config = FlowCorrectionConfig(
+        offsets_px=tuple(args.offsets), pairs_per_sequence=args.pairs, frame_gap=args.gap
+    )
     vo_config = replace(CPU_PRESET, patches_per_frame=args.patches)
     for weights in args.weights:
         file = None if weights == "shipped" else weights
