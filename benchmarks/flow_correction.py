@@ -21,6 +21,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
+from benchmarks.motion_model_sweep import TUNING_FRAMES, TUNING_SEED, TUNING_SEQUENCES
 
 from salientvo.cli.synth import DEFAULT_PHOTOS
 from salientvo.data.synthetic.sequence import SynthConfig, render_dataset
@@ -28,10 +29,6 @@ from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
-
-TUNING_SEED = 4
-TUNING_SEQUENCES = 12
-TUNING_FRAMES = 60
 
 
 def _sequences(root: Path | None, out: Path):

@@ -100,11 +100,11 @@ def true_reprojection(
     occluded there."""
     if sequence.ground_truth is None:
         raise ValueError(f"sequence {sequence.name} has no ground-truth poses")
-    image_size = sequence.image(a).shape[:2]
     K = feature_intrinsics(torch.tensor(sequence.calibration.intrinsics, dtype=torch.float64))
     centres = centres.to(torch.float64)
     centre_uv = feature_to_image(centres).numpy()
-    depth_a = _depth_at(sequence.depth(a), centre_uv)
+    depth_map_a = sequence.depth(a)  # rendered at the image's size
+    depth_a = _depth_at(depth_map_a, centre_uv)
     ok = np.isfinite(depth_a) & (depth_a > 0)
     inv_depth = torch.as_tensor(np.where(ok, 1.0 / np.where(ok, depth_a, 1.0), 1.0))
     T = sequence.ground_truth.T_world_cam[torch.tensor([a, b])]
@@ -117,15 +117,14 @@ def true_reprojection(
     P = 2 * radius + 1
     coords = proj.coords.reshape(M, P, P, 2)
     centre = coords[:, radius, radius]
-    h, w = image_size[0] / FEATURE_STRIDE, image_size[1] / FEATURE_STRIDE
+    h, w = (side / FEATURE_STRIDE for side in depth_map_a.shape)
     inside = (centre[:, 0] >= 0) & (centre[:, 0] <= w - 1) & (centre[:, 1] >= 0)
     inside &= centre[:, 1] <= h - 1
-    # The depth the patch centre has in frame b, against what frame b's depth map shows there.
-    T_b_a = T[1:].inv().compose(T[:1])
-    rays = torch.cat([(centres - K[2:]) / K[:2], torch.ones(M, 1, dtype=torch.float64)], 1)
-    X_b = T_b_a.act(rays / inv_depth[:, None])
+    # The depth the patch centre has in frame b (z_b / z_a · z_a), against what frame b's
+    # depth map shows there.
+    z_b = proj.depth_ratio[:, radius * P + radius] / inv_depth
     seen = torch.as_tensor(_depth_at(sequence.depth(b), feature_to_image(centre).numpy()))
-    unoccluded = (seen - X_b[:, 2]).abs() < OCCLUSION_TOLERANCE * X_b[:, 2]
+    unoccluded = (seen - z_b).abs() < OCCLUSION_TOLERANCE * z_b
     visible = torch.as_tensor(ok) & proj.valid.all(1) & inside & unoccluded
     return TrueReprojection(coords=coords.to(torch.float32), visible=visible)
 
@@ -156,9 +155,8 @@ def flow_correction(
             centres = predictor.add_frame(ids[0], _tensor_image(sequence, int(a)), generator)
             predictor.add_frame(ids[1], _tensor_image(sequence, b), generator)
             truth = true_reprojection(sequence, int(a), b, centres, predictor.patch_radius)
-            keep = truth.visible
             for k, offset in enumerate(config.offsets_px):
-                _correct(predictor, ids, centres, truth, keep, offset, generator, errors[k])
+                _correct(predictor, ids, centres, truth, offset, generator, errors[k])
             for i in ids:
                 predictor.drop_frame(i)
     medians = tuple(
@@ -182,7 +180,6 @@ def _correct(
     ids: tuple[int, int],
     centres: torch.Tensor,
     truth: TrueReprojection,
-    keep: torch.Tensor,
     offset: float,
     generator: torch.Generator,
     errors: list[list[torch.Tensor]],
@@ -202,4 +199,4 @@ def _correct(
         coords = coords + out.delta[:, None, None, :]
         hidden = out.hidden
         miss = (coords[:, centre, centre] - truth.coords[:, centre, centre]).norm(dim=1)
-        per_update.append(miss[keep])
+        per_update.append(miss[truth.visible])
