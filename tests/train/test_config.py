@@ -3,13 +3,17 @@ from dataclasses import replace
 import pytest
 
 from salientvo.train.config import (
+    DISTURBED_POSE_STEPS,
+    DISTURBED_REFINE_STEPS,
     NEAR_CLIP_POSE_DISTANCE,
     RECIPES,
+    SMALL_DISTURBED_RECIPE,
     SMALL_EXTEND_RECIPE,
     SMALL_NEAR_RECIPE,
     SMALL_PHOTOFLOW_RECIPE,
     SMALL_PRIOR_RECIPE,
     SMALL_RECIPE,
+    PerturbedStart,
     PhotoFlowConfig,
 )
 
@@ -22,6 +26,7 @@ def test_recipes_are_keyed_by_their_names():
         "small-prior",
         "small-photoflow",
         "small-near",
+        "small-disturbed",
         "micro",
     }
     assert set(RECIPES) == names
@@ -53,6 +58,25 @@ def test_small_near_differs_from_small_only_in_its_clips():
         )
         assert replace(config, clip=same_clip) == getattr(small, stage)
     assert (near.network, near.feature, near.flow) == (small.network, small.feature, small.flow)
+
+
+def test_small_disturbed_differs_from_small_only_in_its_start_and_steps():
+    small, disturbed = SMALL_RECIPE, SMALL_DISTURBED_RECIPE
+    assert small.pose.start is None and small.refine.start is None
+    for stage, steps in (("pose", DISTURBED_POSE_STEPS), ("refine", DISTURBED_REFINE_STEPS)):
+        config = getattr(disturbed, stage)
+        assert config.start == PerturbedStart()
+        assert config.optim.steps == steps
+        original = getattr(small, stage)
+        undone = replace(
+            config, start=None, optim=replace(config.optim, steps=original.optim.steps)
+        )
+        assert undone == original
+    assert (disturbed.network, disturbed.feature, disturbed.flow) == (
+        small.network,
+        small.feature,
+        small.flow,
+    )
 
 
 def test_small_prior_differs_from_small_extend_only_in_the_motion_prior():

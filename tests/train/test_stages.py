@@ -18,7 +18,7 @@ from safetensors.torch import load_file
 from salientvo.cli.main import main
 from salientvo.nn.network import random_network
 from salientvo.train.clips import read_training_sequences
-from salientvo.train.config import MICRO_RECIPE, PhotoFlowConfig
+from salientvo.train.config import MICRO_RECIPE, PerturbedStart, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import WEIGHTS_FILE, TrainingError
 from salientvo.train.stages import PoseTask, PretrainTask, run_pose_stage, run_pretrain
@@ -55,10 +55,14 @@ def test_pretraining_steps_reduce_the_loss(photo_folder: Path, sub_stage: str) -
     assert losses[-1] < 0.9 * losses[0], losses
 
 
-@pytest.mark.parametrize("stage", ["pose", "refine", "pose with the motion prior"])
+@pytest.mark.parametrize(
+    "stage", ["pose", "refine", "pose with the motion prior", "pose from a disturbed start"]
+)
 def test_pose_steps_reduce_the_loss(sequence_root: Path, stage: str) -> None:
     if stage == "pose with the motion prior":
         config = replace(MICRO_RECIPE.pose, translation_damping=0.9, rotation_damping=0.5)
+    elif stage == "pose from a disturbed start":
+        config = replace(MICRO_RECIPE.pose, start=PerturbedStart())
     else:
         config = getattr(MICRO_RECIPE, stage)
     sequences = read_training_sequences(sequence_root / "train")

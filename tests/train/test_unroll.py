@@ -1,13 +1,15 @@
-"""The pose unroll's initial pose for a frame it adds: DPVO's copy, or the odometry's
-motion model."""
+"""The pose unroll's initial poses: DPVO's identity with each added frame at a copy or the
+odometry's motion model, or the disturbed ground truth."""
 
+import math
 from dataclasses import replace
 
+import pytest
 import torch
 
 from salientvo.geometry.lie import SE3
-from salientvo.train.config import MICRO_RECIPE, SMALL_PRIOR_RECIPE
-from salientvo.train.unroll import new_frame_pose
+from salientvo.train.config import MICRO_RECIPE, SMALL_PRIOR_RECIPE, PerturbedStart
+from salientvo.train.unroll import MEAN_INITIAL_INV_DEPTH, new_frame_pose, perturbed_start
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import VisualOdometry
 
@@ -44,3 +46,57 @@ def test_small_prior_recipe_predicts_as_the_cpu_odometry_does():
     vo.graph.frame_ids.extend([0, 1])
     expected = vo._predicted_pose(0.2)
     torch.testing.assert_close(new_frame_pose(_poses(), config).data, expected, atol=1e-9, rtol=0)
+
+
+FX_FEATURE = 40.0
+
+
+def _trajectory(n: int) -> SE3:
+    xi = torch.zeros(n, 6, dtype=torch.float64)
+    xi[:, 2] = torch.linspace(0.0, 3.0, n)  # forward 3 m in all
+    xi[:, 4] = torch.linspace(0.0, 0.6, n)  # turning 0.6 rad in all
+    return FIRST.compose(SE3.exp(xi))  # not starting at the origin
+
+
+def test_undisturbed_start_is_the_truth_relative_to_the_first_frame_in_its_units():
+    T = _trajectory(6)
+    start = perturbed_start(T, FX_FEATURE, PerturbedStart(0.0, 0.0, 2.0), torch.Generator())
+    relative = SE3(T.data[:1]).inv().compose(T)
+    torch.testing.assert_close(start.quaternion, relative.quaternion, atol=1e-12, rtol=0)
+    # One mean step gives 2 feature pixels at the mean initial inverse depth.
+    unit = 2.0 / (FX_FEATURE * MEAN_INITIAL_INV_DEPTH)
+    t = start.translation
+    assert float((t[1:] - t[:-1]).norm(dim=-1).mean()) == pytest.approx(unit, rel=1e-12)
+    step = float((relative.translation[1:] - relative.translation[:-1]).norm(dim=-1).mean())
+    torch.testing.assert_close(t, relative.translation * unit / step, atol=1e-12, rtol=0)
+
+
+def test_each_later_frame_is_disturbed_by_the_stated_noise():
+    T = _trajectory(4000)
+    config = PerturbedStart(rotation_noise_deg=2.0, translation_noise_steps=0.5)
+    start = perturbed_start(T, FX_FEATURE, config, torch.Generator().manual_seed(3))
+    clean = perturbed_start(
+        T,
+        FX_FEATURE,
+        replace(config, rotation_noise_deg=0.0, translation_noise_steps=0.0),
+        torch.Generator(),
+    )
+    xi = clean.inv().compose(start).log()
+    torch.testing.assert_close(start.data[0], SE3.identity(dtype=torch.float64).data)
+    unit = config.step_parallax_px / (FX_FEATURE * MEAN_INITIAL_INV_DEPTH)
+    rho_std = xi[1:, :3].std(0) / unit
+    phi_std = torch.rad2deg(xi[1:, 3:].std(0))
+    torch.testing.assert_close(
+        rho_std, torch.full((3,), 0.5, dtype=torch.float64), rtol=0.06, atol=0
+    )
+    torch.testing.assert_close(
+        phi_std, torch.full((3,), 2.0, dtype=torch.float64), rtol=0.06, atol=0
+    )
+    assert float(xi[1:].mean(0).abs().max()) < 0.1 * math.radians(2.0)
+
+
+def test_disturbed_start_settings_are_checked():
+    with pytest.raises(ValueError, match="non-negative"):
+        PerturbedStart(rotation_noise_deg=-1.0)
+    with pytest.raises(ValueError, match="positive"):
+        PerturbedStart(step_parallax_px=0.0)

@@ -84,6 +84,33 @@ class HomographyStageConfig:
 
 
 @dataclass(frozen=True)
+class PerturbedStart:
+    """The unroll's poses start at the ground truth disturbed by random noise, instead of
+    DPVO's identity (see :func:`salientvo.train.unroll.perturbed_start`).
+
+    From the identity every edge starts at its whole motion, which the context and the
+    clip's other edges predict (a motion prior): pose-only training then learns that prior
+    and stops correcting flow (docs/benchmarks.md, tenth session). A random disturbance of
+    each frame cannot be predicted from anything but the correlation. The start uses the
+    poses only (the training label), no depth.
+    """
+
+    #: per-axis standard deviation of each frame's rotation disturbance (frame 0: none)
+    rotation_noise_deg: float = 2.0
+    #: per-axis standard deviation of its translation disturbance, in mean steps
+    translation_noise_steps: float = 0.5
+    #: the start translations are in units in which one mean step gives this parallax
+    #: (feature pixels) at the mean random initial inverse depth
+    step_parallax_px: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.rotation_noise_deg < 0 or self.translation_noise_steps < 0:
+            raise ValueError("noise levels must be non-negative")
+        if self.step_parallax_px <= 0:
+            raise ValueError("step_parallax_px must be positive")
+
+
+@dataclass(frozen=True)
 class ScaleSwitchConfig:
     """When the pose loss switches from translation normalisation to Umeyama scale.
 
@@ -164,6 +191,9 @@ class PoseStageConfig:
     rotation_damping: float = 0.0
     #: the homography flow term on photos (None: the paper's pose loss alone)
     photo_flow: PhotoFlowConfig | None = None
+    #: poses start at the disturbed ground truth (None: at the identity, new frames at the
+    #: previous pose or the motion model, as DPVO)
+    start: PerturbedStart | None = None
 
     def __post_init__(self) -> None:
         if not 2 <= self.init_frames <= self.clip.frames:
@@ -330,6 +360,34 @@ def _small_near() -> Recipe:
 
 SMALL_NEAR_RECIPE = _small_near()
 
+#: pose steps of `small-disturbed`: what one session of 2 CPU cores fits (about 3.4 s a
+#: step from the disturbed start)
+DISTURBED_POSE_STEPS = 900
+DISTURBED_REFINE_STEPS = 100
+
+
+def _small_disturbed() -> Recipe:
+    """`small` with the unroll's poses started at the disturbed ground truth
+    (:class:`PerturbedStart`) in pose training and refining, and shorter stages.
+
+    From `small`'s identity start, 100 pose steps erase the flow pre-training taught (a
+    4-pixel displacement is left at 4.9 pixels after 8 updates, against 0.31 before): the
+    network learns the clip's motion from its context and edges, which that start makes
+    predictable, and the scale alignment rewards a tiny motion in the right direction.
+    From the disturbed start the error each update must remove is random; after 200 steps
+    the same displacement ends at 0.57 pixels (docs/benchmarks.md, tenth session).
+    """
+    s = SMALL_RECIPE
+    start = PerturbedStart()
+    pose = replace(s.pose, start=start, optim=replace(s.pose.optim, steps=DISTURBED_POSE_STEPS))
+    refine = replace(
+        s.refine, start=start, optim=replace(s.refine.optim, steps=DISTURBED_REFINE_STEPS)
+    )
+    return replace(s, name="small-disturbed", pose=pose, refine=refine)
+
+
+SMALL_DISTURBED_RECIPE = _small_disturbed()
+
 
 def _micro() -> Recipe:
     """Minutes per stage on a CPU: for tests and the ablation."""
@@ -384,6 +442,7 @@ RECIPES: dict[str, Recipe] = {
         SMALL_PRIOR_RECIPE,
         SMALL_PHOTOFLOW_RECIPE,
         SMALL_NEAR_RECIPE,
+        SMALL_DISTURBED_RECIPE,
         MICRO_RECIPE,
     )
 }

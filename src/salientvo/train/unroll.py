@@ -13,10 +13,15 @@ reproject (poses and depths detached), correlate, run the update operator, then 
 Gauss-Newton steps of the weighted BA (first pose fixed) give poses through which the
 pose loss back-propagates into δ and Σ. The loss is the mean over updates from
 ``loss_from_update`` on. Nothing here reads depth, flow or any label but the poses.
+
+With the stage's ``start`` (:class:`~salientvo.train.config.PerturbedStart`) the poses
+start instead at the ground truth (relative to the first frame) with each later frame
+disturbed by random noise, and a frame the unroll adds keeps its disturbed start.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -28,8 +33,8 @@ from salientvo.nn.network import SalientVONet
 from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
 from salientvo.optim.ba import bundle_adjust
 from salientvo.train.clips import TrainingClip
-from salientvo.train.config import PoseStageConfig
-from salientvo.train.losses import ScaleMode, pose_loss
+from salientvo.train.config import PerturbedStart, PoseStageConfig
+from salientvo.train.losses import MIN_STEP_LENGTH, ScaleMode, pose_loss
 from salientvo.vo.motion import predict_pose
 from salientvo.vo.predictor import feature_intrinsics
 
@@ -98,6 +103,34 @@ def new_frame_pose(T_world_cam: SE3, config: PoseStageConfig) -> SE3:
     )
 
 
+#: the initial inverse depths are uniform in (0, 1)
+MEAN_INITIAL_INV_DEPTH = 0.5
+
+
+def perturbed_start(
+    T_world_cam: SE3, fx_feature: float, start: PerturbedStart, generator: torch.Generator
+) -> SE3:
+    """The (N,) start poses of :class:`PerturbedStart` for true poses ``T_world_cam``.
+
+    The true poses relative to the first frame, their translations in units of
+    ``unit = step_parallax_px / (fx_feature · MEAN_INITIAL_INV_DEPTH)`` per mean true step
+    (so that the random initial depths see about that parallax per step), each frame but
+    the first then moved by Exp(ξ) in its own frame, ξ Gaussian per axis: translation
+    σ = translation_noise_steps · unit, rotation σ = rotation_noise_deg."""
+    T = SE3(T_world_cam.data.to(torch.float64))
+    relative = SE3(T.data[:1]).inv().compose(T)
+    t = relative.translation
+    step = (t[1:] - t[:-1]).norm(dim=-1).mean().clamp_min(MIN_STEP_LENGTH)
+    unit = start.step_parallax_px / (fx_feature * MEAN_INITIAL_INV_DEPTH)
+    scaled = SE3(torch.cat([t * (unit / step), relative.quaternion], dim=-1))
+    N = T.shape[0]
+    noise = torch.randn(N, 6, generator=generator, dtype=torch.float64)
+    noise[:, :3] *= start.translation_noise_steps * unit
+    noise[:, 3:] *= math.radians(start.rotation_noise_deg)
+    noise[0] = 0.0
+    return scaled.compose(SE3.exp(noise.to(T.data.device)))
+
+
 def pose_unroll_loss(
     model: SalientVONet,
     clip: TrainingClip,
@@ -124,7 +157,11 @@ def pose_unroll_loss(
     feature_size = (fmap.shape[2], fmap.shape[3])
     T_true = SE3(clip.T_world_cam.data.to(device))
 
-    poses = SE3.identity(N, device=device).data
+    if config.start is None:
+        poses = SE3.identity(N, device=device).data
+    else:
+        start = perturbed_start(T_true, float(K[0]), config.start, generator)
+        poses = start.data.to(device=device, dtype=torch.float32)
     inv_depth = torch.rand(N * M, generator=generator).to(device)
     n = config.init_frames
     first = torch.arange(n, device=device)
@@ -136,8 +173,9 @@ def pose_unroll_loss(
     for step in range(config.updates):
         poses, inv_depth = poses.detach(), inv_depth.detach()
         if step >= config.init_frames and n < N:
-            poses = poses.clone()
-            poses[n] = new_frame_pose(SE3(poses[:n]), config).data
+            if config.start is None:  # else it keeps its disturbed start
+                poses = poses.clone()
+                poses[n] = new_frame_pose(SE3(poses[:n]), config).data
             previous = inv_depth[(n - 2) * M : n * M]
             inv_depth = inv_depth.clone()
             inv_depth[n * M : (n + 1) * M] = previous.median()
