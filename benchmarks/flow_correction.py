@@ -24,6 +24,7 @@ import torch
 from benchmarks.motion_model_sweep import TUNING_FRAMES, TUNING_SEED, TUNING_SEQUENCES
 
 from salientvo.cli.synth import DEFAULT_PHOTOS
+from salientvo.data.sequence import ImageSequence
 from salientvo.data.synthetic.sequence import SynthConfig, render_dataset
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
@@ -31,13 +32,16 @@ from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
 
 
-def _sequences(root: Path | None, out: Path):
+def tuning_sequences(out: Path) -> list[ImageSequence]:
+    """The motion-model sweep's tuning set, rendered into ``out``."""
+    photos = str(DEFAULT_PHOTOS.resolve()) if DEFAULT_PHOTOS.is_dir() else None
+    base = SynthConfig(frames=TUNING_FRAMES, seed=TUNING_SEED, width=320, height=240, photos=photos)
+    return [read_tartanair(r.path) for r in render_dataset(TUNING_SEQUENCES, base, out)]
+
+
+def _sequences(root: Path | None, out: Path) -> list[ImageSequence]:
     if root is None:
-        photos = str(DEFAULT_PHOTOS.resolve()) if DEFAULT_PHOTOS.is_dir() else None
-        base = SynthConfig(
-            frames=TUNING_FRAMES, seed=TUNING_SEED, width=320, height=240, photos=photos
-        )
-        return [read_tartanair(r.path) for r in render_dataset(TUNING_SEQUENCES, base, out)]
+        return tuning_sequences(out)
     return [read_tartanair(p) for p in find_tartanair_sequences(root)]
 
 

@@ -82,13 +82,27 @@ class RunResult:
     seconds: float
 
 
+#: torch's OneCycleLR peaks at step (warm-up steps − 1) and divides by that: a warm-up of
+#: exactly one step (1 % of 100 steps) fails, so one of one to two steps is made this long
+MIN_WARMUP_STEPS = 2
+
+
+def warmup_fraction(config: OptimConfig) -> float:
+    """The schedule's warm-up fraction: the config's, unless that is one to two steps
+    (then MIN_WARMUP_STEPS steps)."""
+    warmup_steps = config.warmup_fraction * config.steps
+    if 1 <= warmup_steps < MIN_WARMUP_STEPS < config.steps:
+        return MIN_WARMUP_STEPS / config.steps
+    return config.warmup_fraction
+
+
 def _optimizer(params: list[torch.nn.Parameter], config: OptimConfig):
     optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.OneCycleLR(
         optimizer,
         max_lr=config.lr,
         total_steps=config.steps,
-        pct_start=config.warmup_fraction,
+        pct_start=warmup_fraction(config),
         cycle_momentum=False,
         anneal_strategy="linear",
     )

@@ -1,0 +1,94 @@
+"""Does pose training keep the flow pre-training taught? Short pose runs, measured as they go.
+
+    PYTHONPATH=. python benchmarks/pose_flow_retention.py --init FLOW_WEIGHTS --data TRAIN_DIR
+        [--variant identity|scale10|disturbed] [--steps 200] [--every 50]
+        [--tuning DIR] [--out out/pose_flow_retention]
+
+A `small` pose stage (its full one-cycle schedule, so the first steps see the learning rate
+the real run does) is run for ``--steps`` steps from ``--init`` (the flow pre-training's
+weights), in chunks of ``--every``; after each chunk its weights go through
+:mod:`salientvo.eval.flow` on the tuning set (``--tuning``, TartanAir layout with depth;
+else rendered as in benchmarks/flow_correction.py): the median distance to the truth after
+8 updates from displacements of 1, 2, 4 and 8 feature pixels. Variants of the pose stage:
+``identity`` is `small`'s (DPVO's start); ``scale10`` clamps the alignment's scale at 10
+(DPVO's clamp) instead of 100; ``disturbed`` starts from the disturbed ground truth
+(`small-disturbed`'s ``PerturbedStart()``). Validation is off.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from benchmarks.flow_correction import tuning_sequences
+
+from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
+from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
+from salientvo.train.config import SMALL_RECIPE, PerturbedStart, PoseStageConfig
+from salientvo.train.stages import run_pose_stage
+from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.factory import build_odometry
+
+OFFSETS_PX = (1.0, 2.0, 4.0, 8.0)
+#: the DPVO clamp the ``scale10`` variant tries
+DPVO_MAX_SCALE = 10.0
+CHECKPOINT_WEIGHTS = Path("checkpoint") / "model.safetensors"
+
+
+def variant_config(name: str) -> PoseStageConfig:
+    pose = replace(SMALL_RECIPE.pose, validate_every=0)
+    if name == "identity":
+        return pose
+    if name == "scale10":
+        return replace(pose, max_scale=DPVO_MAX_SCALE)
+    if name == "disturbed":
+        return replace(pose, start=PerturbedStart())
+    raise ValueError(f"unknown variant {name!r}")
+
+
+def _after_8_updates(weights: Path | str, sequences) -> list[float]:
+    predictor = build_odometry(replace(CPU_PRESET, patches_per_frame=64), weights)
+    config = FlowCorrectionConfig(offsets_px=OFFSETS_PX)
+    result = flow_correction(predictor.odometry.predictor, sequences, config)
+    return [errors[-1] for errors in result.median_error_px]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--init", type=Path, required=True)
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--variant", default="disturbed")
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--every", type=int, default=50)
+    parser.add_argument("--tuning", type=Path, default=None)
+    parser.add_argument("--out", type=Path, default=Path("out/pose_flow_retention"))
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    if args.tuning is None:
+        sequences = tuning_sequences(args.out / "tuning")
+    else:
+        sequences = [read_tartanair(p) for p in find_tartanair_sequences(args.tuning)]
+    recipe = replace(SMALL_RECIPE, name=f"small-{args.variant}", pose=variant_config(args.variant))
+    run_dir = args.out / args.variant
+    print("| pose steps | " + " | ".join(f"from {o:g} px" for o in OFFSETS_PX) + " |")
+    print("|---" * (len(OFFSETS_PX) + 1) + "|")
+    errors = _after_8_updates(args.init, sequences)
+    print("| 0 | " + " | ".join(f"{e:.2f}" for e in errors) + " |", flush=True)
+    for done in range(args.every, args.steps + 1, args.every):
+        run_pose_stage(
+            recipe,
+            "pose",
+            args.data,
+            run_dir,
+            init=args.init,
+            resume=done > args.every,
+            stop_after=args.every,
+        )
+        errors = _after_8_updates(run_dir / CHECKPOINT_WEIGHTS, sequences)
+        print(f"| {done} | " + " | ".join(f"{e:.2f}" for e in errors) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
