@@ -39,7 +39,8 @@ def tuning_sequences(out: Path) -> list[ImageSequence]:
     return [read_tartanair(r.path) for r in render_dataset(TUNING_SEQUENCES, base, out)]
 
 
-def _sequences(root: Path | None, out: Path) -> list[ImageSequence]:
+def benchmark_sequences(root: Path | None, out: Path) -> list[ImageSequence]:
+    """The TartanAir-layout sequences under ``root``, else the tuning set rendered into ``out``."""
     if root is None:
         return tuning_sequences(out)
     return [read_tartanair(p) for p in find_tartanair_sequences(root)]
@@ -56,7 +57,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out/flow_correction"))
     args = parser.parse_args()
     torch.manual_seed(0)
-    sequences = _sequences(args.root, args.out / "tuning")
+    sequences = benchmark_sequences(args.root, args.out / "tuning")
     config = FlowCorrectionConfig(
         offsets_px=tuple(args.offsets), pairs_per_sequence=args.pairs, frame_gap=args.gap
     )

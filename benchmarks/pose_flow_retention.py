@@ -22,9 +22,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-from benchmarks.flow_correction import tuning_sequences
+from benchmarks.flow_correction import benchmark_sequences
 
-from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
 from salientvo.train.config import SMALL_RECIPE, PerturbedStart, PoseStageConfig
 from salientvo.train.stages import run_pose_stage
@@ -49,9 +48,9 @@ def variant_config(name: str) -> PoseStageConfig:
 
 
 def _after_8_updates(weights: Path | str, sequences) -> list[float]:
-    predictor = build_odometry(replace(CPU_PRESET, patches_per_frame=64), weights)
+    setup = build_odometry(replace(CPU_PRESET, patches_per_frame=64), weights)
     config = FlowCorrectionConfig(offsets_px=OFFSETS_PX)
-    result = flow_correction(predictor.odometry.predictor, sequences, config)
+    result = flow_correction(setup.odometry.predictor, sequences, config)
     return [errors[-1] for errors in result.median_error_px]
 
 
@@ -66,10 +65,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out/pose_flow_retention"))
     args = parser.parse_args()
     torch.manual_seed(0)
-    if args.tuning is None:
-        sequences = tuning_sequences(args.out / "tuning")
-    else:
-        sequences = [read_tartanair(p) for p in find_tartanair_sequences(args.tuning)]
+    sequences = benchmark_sequences(args.tuning, args.out / "tuning")
     recipe = replace(SMALL_RECIPE, name=f"small-{args.variant}", pose=variant_config(args.variant))
     run_dir = args.out / args.variant
     print("| pose steps | " + " | ".join(f"from {o:g} px" for o in OFFSETS_PX) + " |")

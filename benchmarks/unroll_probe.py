@@ -24,9 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from benchmarks.flow_correction import tuning_sequences
+from benchmarks.flow_correction import benchmark_sequences
 
-from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.update import UpdateOutput
 from salientvo.train.clips import load_clip, pose_distance_matrix, sample_clip_frames
@@ -82,10 +81,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out/unroll_probe"))
     args = parser.parse_args()
     torch.manual_seed(0)
-    if args.root is None:
-        sequences = tuning_sequences(args.out / "tuning")
-    else:
-        sequences = [read_tartanair(p) for p in find_tartanair_sequences(args.root)]
+    sequences = benchmark_sequences(args.root, args.out / "tuning")
     base = SMALL_RECIPE.pose
     if args.max_pose_distance is not None:
         base = replace(base, clip=replace(base.clip, max_pose_distance=args.max_pose_distance))

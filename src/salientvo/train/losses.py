@@ -120,14 +120,15 @@ class PoseLoss:
     scale: float
 
 
-def _mean_step(T: SE3) -> torch.Tensor:
+def mean_step(T: SE3) -> torch.Tensor:
+    """The mean translation between consecutive poses (detached, float64)."""
     t = T.translation.detach().to(torch.float64)
     return (t[1:] - t[:-1]).norm(dim=-1).mean()
 
 
 def estimate_scale(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> float:
     """The detached factor applied to the estimate's translations (clamped to max_scale)."""
-    step_est = float(_mean_step(T_est))
+    step_est = float(mean_step(T_est))
     if step_est <= MIN_STEP_LENGTH:
         return 1.0
     if ScaleMode(mode) is ScaleMode.UMEYAMA:
@@ -136,9 +137,9 @@ def estimate_scale(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -
         except AlignmentError:
             s = float("nan")
         if not s > 0:  # negative, zero or NaN: fall back to the normalisation
-            s = float(_mean_step(T_true)) / step_est
+            s = float(mean_step(T_true)) / step_est
     else:
-        s = float(_mean_step(T_true)) / step_est
+        s = float(mean_step(T_true)) / step_est
     return min(s, max_scale)
 
 
@@ -159,7 +160,7 @@ def pose_loss(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> Pos
         raise ValueError(f"need the same n >= 2 poses, got {n} and {T_true.shape[0]}")
     # Ground-truth translations in units of the clip's mean step: a car's clip and a
     # hand-held one weigh alike (DPVO normalises scenes by their true depth instead).
-    unit = float(_mean_step(T_true))
+    unit = float(mean_step(T_true))
     unit = unit if unit > MIN_STEP_LENGTH else 1.0
     T_true = SE3(torch.cat([T_true.translation / unit, T_true.quaternion], dim=-1))
     s = estimate_scale(T_est, T_true, mode, max_scale)

@@ -34,7 +34,7 @@ from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
 from salientvo.optim.ba import bundle_adjust
 from salientvo.train.clips import TrainingClip
 from salientvo.train.config import PerturbedStart, PoseStageConfig
-from salientvo.train.losses import MIN_STEP_LENGTH, ScaleMode, pose_loss
+from salientvo.train.losses import MIN_STEP_LENGTH, ScaleMode, mean_step, pose_loss
 from salientvo.vo.motion import predict_pose
 from salientvo.vo.predictor import feature_intrinsics
 
@@ -119,10 +119,9 @@ def perturbed_start(
     σ = translation_noise_steps · unit, rotation σ = rotation_noise_deg."""
     T = SE3(T_world_cam.data.to(torch.float64))
     relative = SE3(T.data[:1]).inv().compose(T)
-    t = relative.translation
-    step = (t[1:] - t[:-1]).norm(dim=-1).mean().clamp_min(MIN_STEP_LENGTH)
+    step = mean_step(T).clamp_min(MIN_STEP_LENGTH)
     unit = start.step_parallax_px / (fx_feature * MEAN_INITIAL_INV_DEPTH)
-    scaled = SE3(torch.cat([t * (unit / step), relative.quaternion], dim=-1))
+    scaled = SE3(torch.cat([relative.translation * (unit / step), relative.quaternion], dim=-1))
     N = T.shape[0]
     noise = torch.randn(N, 6, generator=generator, dtype=torch.float64)
     noise[:, :3] *= start.translation_noise_steps * unit
