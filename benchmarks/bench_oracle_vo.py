@@ -1,6 +1,6 @@
 """Accuracy of the odometry's geometry with a flow oracle in place of the network.
 
-    PYTHONPATH=. python benchmarks/bench_oracle_vo.py [--reach PX] [--preset JSON]
+    PYTHONPATH=. python benchmarks/bench_oracle_vo.py [--reach PX] [--noise PX] [--preset JSON]
 
 For each (scene, motion), a seeded 100-frame synthetic sequence at 320×240 is tracked with
 the CPU preset, the network replaced by the test suite's flow oracle (true reprojections
@@ -10,6 +10,8 @@ over 5 frames (rotation RPE) against the mean rotation over 5 frames.
 
 ``--reach PX`` limits the oracle to true reprojections within PX feature pixels of the
 current ones (beyond: δ = 0, Σ = 0), as a network's correlation window limits it;
+``--noise PX`` adds seeded Gaussian noise of PX feature pixels per axis to every visible δ
+(Σ stays 1), as a network's imprecision;
 ``--preset JSON`` overrides fields of the CPU preset, e.g. '{"rotation_damping": 1.0}'.
 """
 
@@ -60,10 +62,11 @@ def rotation_rpe_deg(reference: Trajectory, estimate: Trajectory) -> tuple[float
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reach", type=float, default=math.inf, help="feature pixels")
+    parser.add_argument("--noise", type=float, default=0.0, help="feature pixels per axis")
     parser.add_argument("--preset", type=json.loads, default={}, help="CPU preset overrides")
     args = parser.parse_args()
     preset = replace(CPU_PRESET, **args.preset)
-    print(f"reach {args.reach} px, preset overrides {args.preset}\n")
+    print(f"reach {args.reach} px, noise {args.noise} px, preset overrides {args.preset}\n")
     print(
         "| scene | motion | effects | path m | ATE m | ATE / path | rotation RPE / 5 frames (deg) |"
     )
@@ -81,7 +84,9 @@ def main() -> None:
             )
             render_sequence(config, Path(tmp) / str(k))
             seq = read_tartanair(Path(tmp) / str(k))
-            oracle = FlowOracle(seq, preset.patches_per_frame, reach_px=args.reach)
+            oracle = FlowOracle(
+                seq, preset.patches_per_frame, reach_px=args.reach, noise_px=args.noise
+            )
             vo = VisualOdometry(oracle, preset)
             K = torch.tensor(seq.calibration.intrinsics)
             for i in range(len(seq)):

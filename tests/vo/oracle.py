@@ -4,8 +4,10 @@ It replaces the network: δ moves each edge's reprojected patch centre to the tr
 reprojection of that centre (Σ = 1), and Σ = 0 where the centre is occluded in the target
 frame, leaves it, or sits on a depth edge. With a finite ``reach_px`` it also sees nothing
 (δ = 0, Σ = 0) where the true reprojection is farther than that from the current one: a
-network's correlation window is bounded too. The odometry's geometry (graph, keyframes,
-motion model, bundle adjustment) runs unchanged on top of it.
+network's correlation window is bounded too. With ``noise_px`` each visible edge's δ gets
+seeded Gaussian noise of that standard deviation per axis (a network's imprecision). The
+odometry's geometry (graph, keyframes, motion model, bundle adjustment) runs unchanged on
+top of it.
 """
 
 from __future__ import annotations
@@ -49,10 +51,17 @@ class FlowOracle:
     patch_radius = 1
 
     def __init__(
-        self, sequence: ImageSequence, num_patches: int, reach_px: float = float("inf")
+        self,
+        sequence: ImageSequence,
+        num_patches: int,
+        reach_px: float = float("inf"),
+        noise_px: float = 0.0,
+        seed: int = 0,
     ) -> None:
         self.sequence = sequence
         self.reach_px = reach_px
+        self.noise_px = noise_px
+        self.rng = np.random.default_rng(seed)
         self.num_patches = num_patches
         self.T = sequence.ground_truth.T_world_cam.matrix().numpy()
         fx, fy, cx, cy = sequence.calibration.intrinsics
@@ -112,7 +121,10 @@ class FlowOracle:
             ok[sel] &= visible
         target = image_to_feature(torch.as_tensor(target_uv)).numpy()
         ok &= np.linalg.norm(target - centre_now, axis=1) <= self.reach_px
-        delta = np.where(ok[:, None], target - centre_now, 0.0)
+        delta = target - centre_now
+        if self.noise_px > 0:
+            delta = delta + self.rng.normal(0.0, self.noise_px, delta.shape)
+        delta = np.where(ok[:, None], delta, 0.0)
         weight = np.repeat(ok[:, None].astype(np.float64), 2, axis=1)
         return FlowPrediction(
             delta=torch.as_tensor(delta, dtype=torch.float32),
