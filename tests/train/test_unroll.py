@@ -8,8 +8,17 @@ import pytest
 import torch
 
 from salientvo.geometry.lie import SE3
-from salientvo.train.config import MICRO_RECIPE, SMALL_PRIOR_RECIPE, PerturbedStart
-from salientvo.train.unroll import MEAN_INITIAL_INV_DEPTH, new_frame_pose, perturbed_start
+from salientvo.train.config import (
+    MICRO_RECIPE,
+    SMALL_PRIOR_RECIPE,
+    PerturbedStart,
+)
+from salientvo.train.unroll import (
+    MEAN_INITIAL_INV_DEPTH,
+    new_frame_pose,
+    perturbed_start,
+    start_added_frame,
+)
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import VisualOdometry
 
@@ -95,8 +104,73 @@ def test_each_later_frame_is_disturbed_by_the_stated_noise():
     assert float(xi[1:].mean(0).abs().max()) < 0.1 * math.radians(2.0)
 
 
+def _noise_scale(config: PerturbedStart, seed: int, frames: int = 400) -> float:
+    """The clip's rotation noise, as a multiple of the configured σ."""
+    T = _trajectory(frames)
+    start = perturbed_start(T, FX_FEATURE, config, torch.Generator().manual_seed(seed))
+    clean = perturbed_start(T, FX_FEATURE, PerturbedStart(0.0, 0.0), torch.Generator())
+    xi = clean.inv().compose(start).log()
+    return float(torch.rad2deg(xi[1:, 3:].std()) / config.rotation_noise_deg)
+
+
+def test_a_fixed_noise_scale_multiplies_the_noise():
+    assert _noise_scale(PerturbedStart(), 5) == pytest.approx(1.0, rel=0.08)
+    assert _noise_scale(PerturbedStart(noise_scale=(0.25, 0.25)), 5) == pytest.approx(
+        0.25, rel=0.08
+    )
+
+
+def test_a_noise_scale_range_draws_one_factor_per_clip():
+    config = PerturbedStart(noise_scale=(0.0, 1.0))
+    scales = [_noise_scale(config, seed) for seed in range(40)]
+    assert min(scales) < 0.15 and max(scales) > 0.85  # clips near the truth and far from it
+    assert max(scales) < 1.1
+    # One factor per clip: within a clip the frames share it (halves of a clip agree).
+    T = _trajectory(800)
+    start = perturbed_start(T, FX_FEATURE, config, torch.Generator().manual_seed(7))
+    clean = perturbed_start(T, FX_FEATURE, PerturbedStart(0.0, 0.0), torch.Generator())
+    phi = clean.inv().compose(start).log()[1:, 3:]
+    first, second = float(phi[:400].std()), float(phi[400:].std())
+    assert first == pytest.approx(second, rel=0.15)
+
+
 def test_disturbed_start_settings_are_checked():
     with pytest.raises(ValueError, match="non-negative"):
         PerturbedStart(rotation_noise_deg=-1.0)
     with pytest.raises(ValueError, match="positive"):
         PerturbedStart(step_parallax_px=0.0)
+    with pytest.raises(ValueError, match="noise_scale"):
+        PerturbedStart(noise_scale=(1.0, 0.5))
+    with pytest.raises(ValueError, match="noise_scale"):
+        PerturbedStart(noise_scale=(-0.1, 1.0))
+
+
+def _disturbed_clip_start() -> torch.Tensor:
+    T = _trajectory(5)
+    return perturbed_start(T, FX_FEATURE, PerturbedStart(), torch.Generator().manual_seed(1)).data
+
+
+def test_an_added_frame_keeps_its_disturbed_start():
+    poses = _disturbed_clip_start()
+    config = replace(MICRO_RECIPE.pose, start=PerturbedStart())
+    torch.testing.assert_close(start_added_frame(poses, 3, config), poses, atol=0, rtol=0)
+
+
+def test_a_tracked_added_frame_starts_at_the_motion_model_prediction():
+    poses = _disturbed_clip_start()
+    start = PerturbedStart(added_frames_from_motion_model=True)
+    config = replace(SMALL_PRIOR_RECIPE.pose, start=start)  # the CPU preset's damping
+    started = start_added_frame(poses, 3, config)
+    expected = new_frame_pose(SE3(poses[:3]), config).data
+    torch.testing.assert_close(started[3], expected, atol=0, rtol=0)
+    # Only frame 3 moves, and the caller's tensor is left alone.
+    torch.testing.assert_close(started[[0, 1, 2, 4]], poses[[0, 1, 2, 4]], atol=0, rtol=0)
+    assert not torch.equal(started[3], poses[3])
+
+
+def test_from_the_identity_an_added_frame_starts_at_the_motion_model_prediction():
+    poses = SE3.identity(4, dtype=torch.float64).data
+    poses[1] = FIRST.data
+    poses[2] = SECOND.data
+    started = start_added_frame(poses, 3, MICRO_RECIPE.pose)  # no damping: the last pose
+    torch.testing.assert_close(started[3], SECOND.data, atol=1e-12, rtol=0)

@@ -102,10 +102,22 @@ class PerturbedStart:
     #: the start translations are in units in which one mean step gives this parallax
     #: (feature pixels) at the mean random initial inverse depth
     step_parallax_px: float = 2.0
+    #: a frame the unroll adds starts at the motion model's prediction from the current
+    #: estimate (the stage's damping factors), as in the odometry, instead of keeping its
+    #: disturbed start: its edges from converged patches then start near the truth, which
+    #: the odometry's fresh edges mostly do and the disturbed start never shows
+    added_frames_from_motion_model: bool = False
+    #: each clip's noise is multiplied by a factor drawn uniformly from this range: with a
+    #: lower end below 1 some clips start near the truth, so the network also sees fresh
+    #: edges that are already right (most of the odometry's), which it should leave alone
+    noise_scale: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self) -> None:
         if self.rotation_noise_deg < 0 or self.translation_noise_steps < 0:
             raise ValueError("noise levels must be non-negative")
+        low, high = self.noise_scale
+        if not 0 <= low <= high:
+            raise ValueError("noise_scale must be a range (low, high) with 0 <= low <= high")
         if self.step_parallax_px <= 0:
             raise ValueError("step_parallax_px must be positive")
 

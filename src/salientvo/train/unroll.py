@@ -16,7 +16,8 @@ pose loss back-propagates into δ and Σ. The loss is the mean over updates from
 
 With the stage's ``start`` (:class:`~salientvo.train.config.PerturbedStart`) the poses
 start instead at the ground truth (relative to the first frame) with each later frame
-disturbed by random noise, and a frame the unroll adds keeps its disturbed start.
+disturbed by random noise, and a frame the unroll adds keeps its disturbed start (or, with
+``added_frames_from_motion_model``, starts at the motion model's prediction).
 """
 
 from __future__ import annotations
@@ -103,6 +104,18 @@ def new_frame_pose(T_world_cam: SE3, config: PoseStageConfig) -> SE3:
     )
 
 
+def start_added_frame(poses: torch.Tensor, n: int, config: PoseStageConfig) -> torch.Tensor:
+    """The (N, 7) poses with frame n, which the unroll adds after frames 0 … n-1, at its
+    start: the motion model's prediction from the current estimate of those, or, from a
+    :class:`PerturbedStart` without ``added_frames_from_motion_model``, its disturbed start
+    (unchanged)."""
+    if config.start is not None and not config.start.added_frames_from_motion_model:
+        return poses
+    poses = poses.clone()
+    poses[n] = new_frame_pose(SE3(poses[:n]), config).data
+    return poses
+
+
 #: the initial inverse depths are uniform in (0, 1)
 MEAN_INITIAL_INV_DEPTH = 0.5
 
@@ -116,14 +129,19 @@ def perturbed_start(
     ``unit = step_parallax_px / (fx_feature · MEAN_INITIAL_INV_DEPTH)`` per mean true step
     (so that the random initial depths see about that parallax per step), each frame but
     the first then moved by Exp(ξ) in its own frame, ξ Gaussian per axis: translation
-    σ = translation_noise_steps · unit, rotation σ = rotation_noise_deg."""
+    σ = translation_noise_steps · unit, rotation σ = rotation_noise_deg, both times one
+    factor per clip drawn uniformly from ``noise_scale``."""
     T = SE3(T_world_cam.data.to(torch.float64))
     relative = SE3(T.data[:1]).inv().compose(T)
     step = mean_step(T).clamp_min(MIN_STEP_LENGTH)
     unit = start.step_parallax_px / (fx_feature * MEAN_INITIAL_INV_DEPTH)
     scaled = SE3(torch.cat([relative.translation * (unit / step), relative.quaternion], dim=-1))
     N = T.shape[0]
-    noise = torch.randn(N, 6, generator=generator, dtype=torch.float64)
+    low, high = start.noise_scale
+    factor = low
+    if high > low:  # (a fixed factor draws nothing: the same noise as before the option)
+        factor += (high - low) * float(torch.rand((), generator=generator, dtype=torch.float64))
+    noise = torch.randn(N, 6, generator=generator, dtype=torch.float64) * factor
     noise[:, :3] *= start.translation_noise_steps * unit
     noise[:, 3:] *= math.radians(start.rotation_noise_deg)
     noise[0] = 0.0
@@ -172,9 +190,7 @@ def pose_unroll_loss(
     for step in range(config.updates):
         poses, inv_depth = poses.detach(), inv_depth.detach()
         if step >= config.init_frames and n < N:
-            if config.start is None:  # else it keeps its disturbed start
-                poses = poses.clone()
-                poses[n] = new_frame_pose(SE3(poses[:n]), config).data
+            poses = start_added_frame(poses, n, config)
             previous = inv_depth[(n - 2) * M : n * M]
             inv_depth = inv_depth.clone()
             inv_depth[n * M : (n + 1) * M] = previous.median()
