@@ -27,6 +27,7 @@ def test_recipes_are_keyed_by_their_names():
         "small-photoflow",
         "small-near",
         "small-disturbed",
+        "small-calibrated",
         "micro",
     }
     assert set(RECIPES) == names

@@ -72,6 +72,14 @@ class HomographyStageConfig:
     nms_radius: int = 4
     iterations: int = 8
     max_displacement: float = 4.0
+    #: this share of the edges instead starts beyond the correlation's reach, displaced by
+    #: a length uniform in ``far_displacement_px`` (feature pixels) in a random direction.
+    #: δ cannot correct them, so the flow NLL teaches the confidence to go to zero there
+    #: (its optimum is Σ = 1/e²): in the odometry most edges start that far off, and a
+    #: network trained only within reach still gives them a third of full confidence
+    #: (docs/benchmarks.md, eleventh session)
+    far_fraction: float = 0.0
+    far_displacement_px: tuple[float, float] = (8.0, 24.0)
     #: γ of the feature loss (logits are γ · cosine similarity)
     temperature: float = 10.0
     weight_salient: float = 1.0
@@ -81,6 +89,11 @@ class HomographyStageConfig:
     def __post_init__(self) -> None:
         if self.sub_stage not in ("feature", "flow"):
             raise ValueError(f"sub_stage must be 'feature' or 'flow', got {self.sub_stage!r}")
+        if not 0 <= self.far_fraction <= 1:
+            raise ValueError("far_fraction must be in [0, 1]")
+        low, high = self.far_displacement_px
+        if not 0 < low <= high:
+            raise ValueError("far_displacement_px must be a range (low, high), 0 < low <= high")
 
 
 @dataclass(frozen=True)
@@ -400,6 +413,28 @@ def _small_disturbed() -> Recipe:
 
 SMALL_DISTURBED_RECIPE = _small_disturbed()
 
+#: share of the flow pre-training's edges that `small-calibrated` starts beyond reach: in
+#: the odometry about half of the edges are 4 pixels or more off (docs/benchmarks.md)
+CALIBRATED_FAR_FRACTION = 0.5
+
+
+def _small_calibrated() -> Recipe:
+    """`small-disturbed` with half of the flow pre-training's edges started beyond the
+    correlation's reach (:attr:`HomographyStageConfig.far_fraction`), so that the
+    confidence learns to reject what δ cannot correct.
+
+    With a perfect judge of its δ (confidence zeroed where δ misses the truth by more than
+    a pixel) the flow pre-training's network beats the shipped model in the odometry on
+    4 of 6 tuning sequences; with its own confidence it is 2.4 times worse: most of the
+    odometry's edges start 8 pixels or more off, and there it keeps a third of full
+    confidence (docs/benchmarks.md, eleventh session)."""
+    s = SMALL_DISTURBED_RECIPE
+    flow = replace(s.flow, far_fraction=CALIBRATED_FAR_FRACTION)
+    return replace(s, name="small-calibrated", flow=flow)
+
+
+SMALL_CALIBRATED_RECIPE = _small_calibrated()
+
 
 def _micro() -> Recipe:
     """Minutes per stage on a CPU: for tests and the ablation."""
@@ -455,6 +490,7 @@ RECIPES: dict[str, Recipe] = {
         SMALL_PHOTOFLOW_RECIPE,
         SMALL_NEAR_RECIPE,
         SMALL_DISTURBED_RECIPE,
+        SMALL_CALIBRATED_RECIPE,
         MICRO_RECIPE,
     )
 }

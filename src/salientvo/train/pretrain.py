@@ -7,11 +7,12 @@ salient + random patches on its own matching-feature map (the paper's patch set,
   paper: points of the original frame), salient and random points weighted λ_K and λ_R.
 * Flow loss (eq. 7): edges join every patch to every other frame (all ordered pairs
   i ≠ j). An edge's patch starts at its true position in the target frame plus one
-  random displacement per edge (uniform in ±``max_displacement`` feature pixels per axis)
-  and moves rigidly by the predicted δ in each of the K update iterations (coordinates
-  detached between iterations, the hidden state carried, as DPVO). At iteration k the true
-  correction is the true centre minus the current one; L_δ is averaged over iterations and
-  over the edges whose centre is visible (the mask O) in both frames.
+  random displacement per edge (uniform in ±``max_displacement`` feature pixels per axis;
+  a ``far_fraction`` share beyond reach, see :func:`start_displacements`) and moves
+  rigidly by the predicted δ in each of the K update iterations (coordinates detached
+  between iterations, the hidden state carried, as DPVO). At iteration k the true
+  correction is the true centre minus the current one; L_δ is averaged over iterations
+  and over the edges whose centre is visible (the mask O) in both frames.
 """
 
 from __future__ import annotations
@@ -120,7 +121,7 @@ def _flow_loss(
             true_centre[sel] = _to_frame(sample, i, j, c)
             visible[sel] = _visible(sample, i, j, c)
     E = source.shape[0]
-    shift = (torch.rand(E, 2, generator=generator) * 2 - 1) * config.max_displacement
+    shift = start_displacements(E, config, generator)
     coords = (true_coords + shift.to(device)[:, None, :]).reshape(E, P, P, 2)
     hidden = torch.zeros(E, net.context_dim, device=device)
     centre_index = (P * P) // 2
@@ -135,7 +136,25 @@ def _flow_loss(
         losses.append(masked_mean(flow_nll(true_centre - current, out.delta, out.weight), visible))
         coords = coords + out.delta[:, None, None, :]
         error = (true_centre - (current + out.delta)).detach().norm(dim=-1)
-    return torch.stack(losses).mean(), float(masked_mean(error, visible))
+    near = shift.abs().amax(1).to(device) <= config.max_displacement  # the error within reach
+    return torch.stack(losses).mean(), float(masked_mean(error, visible & near))
+
+
+def start_displacements(
+    E: int, config: HomographyStageConfig, generator: torch.Generator
+) -> torch.Tensor:
+    """(E, 2) displacements of the edges' starts from their true positions: uniform in
+    ±max_displacement per axis, except a ``far_fraction`` share (chosen at random) beyond
+    reach, of a length uniform in ``far_displacement_px`` and a uniform direction."""
+    shift = (torch.rand(E, 2, generator=generator) * 2 - 1) * config.max_displacement
+    if config.far_fraction == 0:  # (draws nothing more: the same starts as without it)
+        return shift
+    far = torch.rand(E, generator=generator) < config.far_fraction
+    low, high = config.far_displacement_px
+    length = low + (high - low) * torch.rand(E, generator=generator)
+    angle = torch.rand(E, generator=generator) * (2 * torch.pi)
+    ring = torch.stack([angle.cos(), angle.sin()], 1) * length[:, None]
+    return torch.where(far[:, None], ring, shift)
 
 
 def pretrain_loss(

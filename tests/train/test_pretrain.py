@@ -1,0 +1,60 @@
+"""The flow pre-training's start displacements: within reach, and the far share beyond it."""
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from salientvo.train.config import (
+    CALIBRATED_FAR_FRACTION,
+    SMALL_CALIBRATED_RECIPE,
+    SMALL_DISTURBED_RECIPE,
+    SMALL_RECIPE,
+)
+from salientvo.train.pretrain import start_displacements
+
+E = 20_000
+
+
+def test_without_far_edges_every_start_is_within_reach_per_axis():
+    config = SMALL_RECIPE.flow
+    assert config.far_fraction == 0
+    shift = start_displacements(E, config, torch.Generator().manual_seed(0))
+    limit = config.max_displacement
+    assert float(shift.abs().max()) <= limit
+    # uniform per axis: the mean of |x| is half the limit
+    assert float(shift.abs().mean()) == pytest.approx(limit / 2, rel=0.03)
+    # the same draws as before the option existed: one uniform (E, 2) tensor
+    expected = (torch.rand(E, 2, generator=torch.Generator().manual_seed(0)) * 2 - 1) * limit
+    torch.testing.assert_close(shift, expected, atol=0, rtol=0)
+
+
+def test_the_far_share_starts_in_the_stated_ring():
+    config = replace(SMALL_RECIPE.flow, far_fraction=0.3, far_displacement_px=(8.0, 24.0))
+    shift = start_displacements(E, config, torch.Generator().manual_seed(1))
+    length = shift.norm(dim=1)
+    near = shift.abs().amax(1) <= config.max_displacement
+    far = ~near
+    assert float(far.float().mean()) == pytest.approx(0.3, abs=0.02)
+    assert float(length[far].min()) >= 8.0 and float(length[far].max()) <= 24.0
+    assert float(length[far].mean()) == pytest.approx(16.0, rel=0.03)
+    # a uniform direction: no preferred axis or sign
+    assert float(shift[far].mean(0).abs().max()) < 0.5
+
+
+def test_small_calibrated_differs_from_small_disturbed_only_in_the_far_share():
+    calibrated, disturbed = SMALL_CALIBRATED_RECIPE, SMALL_DISTURBED_RECIPE
+    assert calibrated.flow.far_fraction == CALIBRATED_FAR_FRACTION > 0
+    assert replace(calibrated.flow, far_fraction=0.0) == disturbed.flow
+    assert (calibrated.feature, calibrated.pose, calibrated.refine) == (
+        disturbed.feature,
+        disturbed.pose,
+        disturbed.refine,
+    )
+
+
+def test_far_settings_are_checked():
+    with pytest.raises(ValueError, match="far_fraction"):
+        replace(SMALL_RECIPE.flow, far_fraction=1.5)
+    with pytest.raises(ValueError, match="far_displacement_px"):
+        replace(SMALL_RECIPE.flow, far_displacement_px=(10.0, 5.0))
