@@ -58,3 +58,24 @@ def test_far_settings_are_checked():
         replace(SMALL_RECIPE.flow, far_fraction=1.5)
     with pytest.raises(ValueError, match="far_displacement_px"):
         replace(SMALL_RECIPE.flow, far_displacement_px=(10.0, 5.0))
+
+
+def test_hidden_edges_train_only_the_confidence():
+    from salientvo.train.pretrain import _flow_term
+
+    delta_true = torch.tensor([[1.0, 0.0], [6.0, -3.0]])
+    delta = torch.zeros(2, 2, requires_grad=True)
+    weight = torch.full((2, 2), 0.5, requires_grad=True)
+    visible = torch.tensor([True, False])
+    off = _flow_term(delta_true, delta, weight, visible, SMALL_RECIPE.flow)
+    off.backward()
+    assert float(weight.grad[1].abs().sum()) == 0.0  # masked out: nothing learns from it
+    delta.grad, weight.grad = None, None
+    on = _flow_term(
+        delta_true, delta, weight, visible, replace(SMALL_RECIPE.flow, hidden_confidence=True)
+    )
+    on.backward()
+    assert float(delta.grad[1].abs().sum()) == 0.0  # δ learns nothing from a hidden point
+    assert float(delta.grad[0].abs().sum()) > 0.0
+    # its confidence is pushed down: at w = 0.5 the NLL falls with w when e² > 1/w
+    assert float(weight.grad[1].min()) > 0.0

@@ -80,6 +80,10 @@ class HomographyStageConfig:
     #: (docs/benchmarks.md, eleventh session)
     far_fraction: float = 0.0
     far_displacement_px: tuple[float, float] = (8.0, 24.0)
+    #: edges whose point is hidden in the target frame (occluded or outside it) train the
+    #: confidence too: their NLL with δ detached (the homography still says where the
+    #: point is), so that the confidence learns to fall where the point cannot be seen
+    hidden_confidence: bool = False
     #: γ of the feature loss (logits are γ · cosine similarity)
     temperature: float = 10.0
     weight_salient: float = 1.0

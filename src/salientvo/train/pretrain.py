@@ -12,7 +12,8 @@ salient + random patches on its own matching-feature map (the paper's patch set,
   rigidly by the predicted δ in each of the K update iterations (coordinates detached
   between iterations, the hidden state carried, as DPVO). At iteration k the true
   correction is the true centre minus the current one; L_δ is averaged over iterations
-  and over the edges whose centre is visible (the mask O) in both frames.
+  and over the edges whose centre is visible (the mask O) in both frames (with
+  ``hidden_confidence``, the hidden ones train the confidence too).
 """
 
 from __future__ import annotations
@@ -133,11 +134,26 @@ def _flow_loss(
         out = model.update(hidden, context[patch], corr, source, target, patch)
         hidden = out.hidden
         current = coords.reshape(E, P * P, 2)[:, centre_index]
-        losses.append(masked_mean(flow_nll(true_centre - current, out.delta, out.weight), visible))
+        losses.append(_flow_term(true_centre - current, out.delta, out.weight, visible, config))
         coords = coords + out.delta[:, None, None, :]
         error = (true_centre - (current + out.delta)).detach().norm(dim=-1)
     near = shift.abs().amax(1).to(device) <= config.max_displacement  # the error within reach
     return torch.stack(losses).mean(), float(masked_mean(error, visible & near))
+
+
+def _flow_term(
+    delta_true: torch.Tensor,
+    delta: torch.Tensor,
+    weight: torch.Tensor,
+    visible: torch.Tensor,
+    config: HomographyStageConfig,
+) -> torch.Tensor:
+    """One iteration's L_δ: the NLL over the visible edges; with ``hidden_confidence`` over
+    every edge, the hidden ones with δ detached (they train the confidence only)."""
+    if not config.hidden_confidence:
+        return masked_mean(flow_nll(delta_true, delta, weight), visible)
+    delta = torch.where(visible[:, None], delta, delta.detach())
+    return flow_nll(delta_true, delta, weight).mean()
 
 
 def start_displacements(
