@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from salientvo.data.sequence import ImageSequence
-from salientvo.eval.flow import true_reprojection
+from salientvo.eval.flow import TrueReprojection, true_reprojection
 from salientvo.geometry.align import AlignmentError
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.vo.config import VOConfig
@@ -29,11 +29,13 @@ from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowPredictor, FlowRequest
 
 #: residual bins (feature pixels): an edge is in bin k when RESIDUAL_BINS_PX[k] <= r < [k+1]
-RESIDUAL_BINS_PX = (0.0, 1.0, 2.0, 4.0, 8.0, float("inf"))
+RESIDUAL_BINS_PX = (0.0, 1.0, 2.0, 4.0, 8.0, math.inf)
+#: the open upper end of the integer bins below
+OPEN_END = 10**9
 #: age bins (predictions an edge has had, this one included)
-AGE_BINS = (1, 2, 3, 6, 11, 10**9)
+AGE_BINS = (1, 2, 3, 6, 11, OPEN_END)
 #: bins of the frame gap |target − source| (frames of the sequence)
-GAP_BINS = (1, 2, 3, 5, 9, 10**9)
+GAP_BINS = (1, 2, 3, 5, 9, OPEN_END)
 
 
 @dataclass
@@ -66,6 +68,7 @@ class EdgeAudit:
         self.patch_radius = inner.patch_radius
         self.centres: dict[int, torch.Tensor] = {}
         self.ages: dict[tuple[int, int, int], int] = {}
+        self.truths: dict[tuple[int, int], TrueReprojection] = {}
         self.samples = EdgeSamples()
 
     def add_frame(
@@ -95,10 +98,18 @@ class EdgeAudit:
         reprojected centres and ``visible`` (E,) where they are seen."""
         return out
 
-    def _truth(self, request: FlowRequest) -> tuple[torch.Tensor, torch.Tensor]:
-        """(E, 2) true reprojected centres and (E,) visibility of the request's edges."""
-        ids = torch.tensor(request.frame_ids)
-        src, tgt = ids[request.source], ids[request.target]
+    def _pair_truth(self, a: int, b: int) -> TrueReprojection:
+        """Frame a's patches in frame b (fixed for the run: true poses, rendered depth)."""
+        if (a, b) not in self.truths:
+            r = self.patch_radius
+            self.truths[a, b] = true_reprojection(self.sequence, a, b, self.centres[a], r)
+        return self.truths[a, b]
+
+    def _truth(
+        self, request: FlowRequest, src: torch.Tensor, tgt: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(E, 2) true reprojected centres and (E,) visibility of the request's edges, whose
+        source and target frame ids are ``src`` and ``tgt``."""
         local = request.patch % request.patches_per_frame
         E = src.shape[0]
         truth = torch.zeros(E, 2)
@@ -110,7 +121,7 @@ class EdgeAudit:
                 truth[sel] = self.centres[a][local[sel]]
                 visible[sel] = True
                 continue
-            reprojected = true_reprojection(self.sequence, a, b, self.centres[a], r)
+            reprojected = self._pair_truth(a, b)
             truth[sel] = reprojected.coords[local[sel], r, r]
             visible[sel] = reprojected.visible[local[sel]]
         return truth, visible
@@ -130,7 +141,9 @@ class EdgeAudit:
         self, request: FlowRequest, out: FlowPrediction
     ) -> tuple[torch.Tensor, torch.Tensor]:
         r = self.patch_radius
-        truth, visible = self._truth(request)
+        ids = torch.tensor(request.frame_ids)
+        src, tgt = ids[request.source], ids[request.target]
+        truth, visible = self._truth(request, src, tgt)
         ages = self._ages(request)
         now = request.coords[:, r, r].float()
         weight = out.weight.float().mean(1)
@@ -142,9 +155,7 @@ class EdgeAudit:
         s.delta_px.append(out.delta.float().norm(dim=1).numpy()[seen])
         s.weight.append(weight.numpy()[seen])
         s.age.append(ages[seen])
-        ids = torch.tensor(request.frame_ids)
-        gap = (ids[request.target] - ids[request.source]).abs()
-        s.gap.append(gap.numpy()[seen])
+        s.gap.append((tgt - src).abs().numpy()[seen])
         s.hidden_weight.append(weight.numpy()[(~visible & cross).numpy()])
         return truth, visible
 
@@ -242,8 +253,15 @@ def _row(label: str, mask: np.ndarray, columns: dict[str, np.ndarray], total: in
     )
 
 
-def _bin_label(lo: float, hi: float, unit: str = "") -> str:
-    return f">= {lo:g}{unit}" if hi >= AGE_BINS[-1] - 1 else f"{lo:g}-{hi:g}{unit}"
+def _residual_label(lo: float, hi: float) -> str:
+    return f">= {lo:g}" if hi == math.inf else f"{lo:g}-{hi:g}"
+
+
+def _integer_label(lo: int, hi: int) -> str:
+    """The label of the integer bin lo <= value < hi."""
+    if hi == OPEN_END:
+        return f">= {lo}"
+    return str(lo) if hi == lo + 1 else f"{lo}-{hi - 1}"
 
 
 def _integer_bins(
@@ -254,12 +272,7 @@ def _integer_bins(
     total: int,
 ) -> tuple[BinRow, ...]:
     return tuple(
-        _row(
-            str(lo) if hi == lo + 1 else _bin_label(lo, hi - 1),
-            mask & (values >= lo) & (values < hi),
-            columns,
-            total,
-        )
+        _row(_integer_label(lo, hi), mask & (values >= lo) & (values < hi), columns, total)
         for lo, hi in itertools.pairwise(bins)
     )
 
@@ -272,7 +285,7 @@ def summarise(samples: EdgeSamples) -> EdgeFlowSummary:
         raise ValueError("no visible edge was predicted")
     before = columns["before_px"]
     by_residual = tuple(
-        _row(_bin_label(lo, hi), (before >= lo) & (before < hi), columns, total)
+        _row(_residual_label(lo, hi), (before >= lo) & (before < hi), columns, total)
         for lo, hi in itertools.pairwise(RESIDUAL_BINS_PX)
     )
     converged = before < RESIDUAL_BINS_PX[1]
