@@ -16,6 +16,7 @@ from salientvo.eval.edge_flow import (
     TrueDeltaAudit,
     TrueGateAudit,
     audit_edges,
+    separation_auc,
     summarise,
 )
 from salientvo.vo.config import CPU_PRESET
@@ -108,6 +109,7 @@ def test_summary_bins_and_errors():
     assert summary.by_gap[-1].label == ">= 9" and summary.by_gap[-1].before_px == 9.0
     assert summary.hidden_weight == 0.25
     assert summary.weighted_after_px == pytest.approx((0.1 + 0.15 + 1.0) / 2.5)
+    assert summary.landed_share == 0.75 and summary.landed_auc == 1.0
     assert "residual before" in summary.table()
     with pytest.raises(ValueError, match="no visible edge"):
         summarise(EdgeSamples())
@@ -153,3 +155,15 @@ def test_the_true_gate_keeps_only_edges_the_predictor_lands(sequence):
     # disagree (depth edges: bilinear against nearest-pixel depth) or the oracle sees an
     # occlusion.
     assert float(np.mean([float(kept) for _, kept in seen])) > 0.8
+
+
+def test_separation_auc_counts_pairs_and_ties():
+    score = np.array([0.1, 0.4, 0.35, 0.8])
+    positive = np.array([False, True, False, True])
+    # pairs (positive, negative): (0.4, 0.1) (0.4, 0.35) (0.8, 0.1) (0.8, 0.35) all right
+    assert separation_auc(score, positive) == 1.0
+    assert separation_auc(score, ~positive) == 0.0
+    # (0.4 > 0.1) right, (0.4 < 0.8) wrong, (0.35 > 0.1) right, (0.35 < 0.8) wrong
+    assert separation_auc(score, np.array([False, True, True, False])) == 0.5
+    assert separation_auc(np.array([0.5, 0.5, 0.2]), np.array([True, False, False])) == 0.75
+    assert np.isnan(separation_auc(score, np.zeros(4, dtype=bool)))

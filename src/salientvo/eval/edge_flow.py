@@ -221,6 +221,12 @@ class EdgeFlowSummary:
     hidden_weight: float
     #: confidence-weighted mean residual after the update, over visible edges
     weighted_after_px: float
+    #: how well the confidence tells the edges whose δ lands within GATE_PX of the truth
+    #: from the rest: the probability that a landed edge has the higher confidence of a
+    #: random (landed, missed) pair (ROC AUC; 0.5: no better than chance, 1: a perfect judge)
+    landed_auc: float
+    #: share of the visible edges that land within GATE_PX
+    landed_share: float
 
     def table(self) -> str:
         head = "| {} | share | before (median px) | after | abs δ | weight (mean) |"
@@ -233,7 +239,8 @@ class EdgeFlowSummary:
             "",
             f"{self.samples} visible (edge, update) samples; weight-averaged residual after "
             f"the update {self.weighted_after_px:.2f} px; mean weight of occluded or "
-            f"out-of-view edges {self.hidden_weight:.2f}",
+            f"out-of-view edges {self.hidden_weight:.2f}; {100 * self.landed_share:.0f} % "
+            f"land within {GATE_PX:g} px, confidence AUC for them {self.landed_auc:.3f}",
         ]
         return "\n".join(lines)
 
@@ -277,6 +284,22 @@ def _integer_bins(
     )
 
 
+def separation_auc(score: np.ndarray, positive: np.ndarray) -> float:
+    """ROC AUC of ``score`` for the ``positive`` samples against the rest (ties count
+    half); nan where either class is empty."""
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    order = np.argsort(score, kind="stable")
+    sorted_score = score[order]
+    ranks = np.empty(len(score))
+    # average ranks (1-based) over runs of equal scores
+    _, first, counts = np.unique(sorted_score, return_index=True, return_counts=True)
+    mean_rank = first + (counts + 1) / 2
+    ranks[order] = np.repeat(mean_rank, counts)
+    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
 def summarise(samples: EdgeSamples) -> EdgeFlowSummary:
     names = ("before_px", "after_px", "delta_px", "weight", "age", "gap")
     columns = {name: samples.column(name) for name in names}
@@ -295,6 +318,7 @@ def summarise(samples: EdgeSamples) -> EdgeFlowSummary:
     by_gap = _integer_bins(GAP_BINS, columns["gap"], everything, columns, total)
     hidden = samples.column("hidden_weight")
     weight = columns["weight"]
+    landed = columns["after_px"] <= GATE_PX
     return EdgeFlowSummary(
         samples=total,
         by_residual=by_residual,
@@ -302,6 +326,8 @@ def summarise(samples: EdgeSamples) -> EdgeFlowSummary:
         by_gap=by_gap,
         hidden_weight=float(hidden.mean()) if len(hidden) else float("nan"),
         weighted_after_px=float((weight * columns["after_px"]).sum() / max(weight.sum(), 1e-12)),
+        landed_auc=separation_auc(weight, landed),
+        landed_share=float(landed.mean()),
     )
 
 
