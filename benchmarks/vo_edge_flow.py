@@ -2,7 +2,8 @@
 
     PYTHONPATH=. python benchmarks/vo_edge_flow.py [WEIGHTS ...] [--root DIR]
         [--sequences NAME ...] [--updates-per-frame N]
-        [--intervene none|true-delta|true-gate] [--out out/vo_edge_flow]
+        [--intervene none|true-delta|true-gate|true-visibility|true-delta-visibility]
+        [--out out/vo_edge_flow]
 
 For each weights file ("shipped" or no argument: the shipped CPU model) the odometry (CPU
 preset) runs over each sequence with its predictor wrapped by
@@ -20,7 +21,9 @@ Also printed: the odometry's ATE per sequence (Sim(3)-aligned).
 δ is the true correction, the network's confidence kept: how good the odometry would be
 with this confidence and perfect flow. ``true-gate``: the network's δ, but confidence 0
 wherever that δ leaves the edge more than GATE_PX (1 px) from the truth (or it is not visible):
-how good it would be with this flow and a perfect judge of it.
+how good it would be with this flow and a perfect judge of it. ``true-visibility``: the
+network's answers, confidence 0 only where the patch's point is not visible in the target
+frame; ``true-delta-visibility``: both (true δ, hidden edges at confidence 0).
 """
 
 from __future__ import annotations

@@ -14,7 +14,9 @@ from salientvo.eval.edge_flow import (
     EdgeAudit,
     EdgeSamples,
     TrueDeltaAudit,
+    TrueDeltaVisibilityAudit,
     TrueGateAudit,
+    TrueVisibilityAudit,
     audit_edges,
     separation_auc,
     summarise,
@@ -167,3 +169,29 @@ def test_separation_auc_counts_pairs_and_ties():
     assert separation_auc(score, np.array([False, True, True, False])) == 0.5
     assert separation_auc(np.array([0.5, 0.5, 0.2]), np.array([True, False, False])) == 0.75
     assert np.isnan(separation_auc(score, np.zeros(4, dtype=bool)))
+
+
+@pytest.mark.parametrize("audit_type", [TrueVisibilityAudit, TrueDeltaVisibilityAudit])
+def test_the_visibility_gates_zero_exactly_the_hidden_edges(audit_type):
+    """On a made-up request: hidden edges lose their confidence, visible ones keep it; the
+    δ is the predictor's or the truth's by the audit's kind."""
+    E = 4
+    request = FlowRequest(
+        frame_ids=(0, 1),
+        patches_per_frame=E,
+        source=torch.zeros(E, dtype=torch.long),
+        target=torch.ones(E, dtype=torch.long),
+        patch=torch.arange(E),
+        coords=torch.zeros(E, 3, 3, 2),
+        hidden=torch.zeros(E, 0),
+    )
+    out = FlowPrediction(torch.full((E, 2), 0.5), torch.full((E, 2), 0.7), torch.zeros(E, 0))
+    truth = torch.full((E, 2), 2.0)
+    visible = torch.tensor([True, False, True, False])
+    audit = audit_type.__new__(audit_type)  # intervene reads only the patch radius
+    audit.patch_radius = 1
+    got = audit.intervene(request, out, truth, visible)
+    assert torch.equal(got.weight[:, 0], torch.tensor([0.7, 0.0, 0.7, 0.0]))
+    expected = 2.0 if audit_type is TrueDeltaVisibilityAudit else 0.5
+    assert torch.equal(got.delta[visible], torch.full((2, 2), expected))
+    assert torch.equal(got.delta[~visible], torch.full((2, 2), 0.5))

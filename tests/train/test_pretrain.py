@@ -79,3 +79,48 @@ def test_hidden_edges_train_only_the_confidence():
     assert float(delta.grad[0].abs().sum()) > 0.0
     # its confidence is pushed down: at w = 0.5 the NLL falls with w when e² > 1/w
     assert float(weight.grad[1].min()) > 0.0
+
+
+def test_landed_loss_is_lowest_at_the_landing_probability():
+    from salientvo.train.pretrain import landed_loss
+
+    # four edges a network cannot tell apart: three land, one misses by 10 px
+    delta_true = torch.tensor([[0.5, 0.0], [0.0, 0.5], [0.3, 0.3], [10.0, 0.0]])
+    delta = torch.zeros(4, 2)
+    visible = torch.ones(4, dtype=torch.bool)
+    grid = torch.linspace(0.05, 0.95, 19)
+    losses = [
+        float(landed_loss(delta_true, delta, torch.full((4, 2), w), visible, 1.0).mean())
+        for w in grid
+    ]
+    assert float(grid[int(torch.tensor(losses).argmin())]) == pytest.approx(0.75)
+    # the flow NLL would give them all 2 / Σ_axes mean(e²) instead: the one far edge decides
+    from salientvo.train.losses import flow_nll
+
+    nll = [float(flow_nll(delta_true, delta, torch.full((4, 2), w)).mean()) for w in grid]
+    optimum = 2 / float((delta_true**2).mean(0).sum())  # ≈ 0.079
+    nearest = grid[int((grid - optimum).abs().argmin())]
+    assert float(grid[int(torch.tensor(nll).argmin())]) == pytest.approx(float(nearest))
+    assert optimum < 0.1
+    # a hidden point is a miss, wherever δ puts it
+    hidden = torch.tensor([True, True, True, False])
+    on_truth = landed_loss(delta_true, delta_true, torch.full((4, 2), 0.9), hidden, 1.0)
+    assert float(on_truth[3]) > float(on_truth[0])
+
+
+def test_landed_target_trains_the_confidence_and_leaves_delta_to_the_nll():
+    from salientvo.train.pretrain import _flow_term
+
+    config = replace(SMALL_RECIPE.flow, confidence_target="landed")
+    delta_true = torch.tensor([[0.2, 0.0], [6.0, -3.0]])
+    delta = torch.zeros(2, 2, requires_grad=True)
+    weight = torch.full((2, 2), 0.5, requires_grad=True)
+    _flow_term(delta_true, delta, weight, torch.ones(2, dtype=torch.bool), config).backward()
+    assert float(weight.grad[0].max()) < 0.0  # landed: confidence up
+    assert float(weight.grad[1].min()) > 0.0  # missed: confidence down
+    # δ's gradient is the NLL's with the confidence as a constant: 2 w (δ − δ_true)
+    assert torch.allclose(delta.grad, 2 * 0.5 * (delta - delta_true).detach() / 2)
+    with pytest.raises(ValueError, match="confidence_target"):
+        replace(SMALL_RECIPE.flow, confidence_target="mse")
+    with pytest.raises(ValueError, match="landed_px"):
+        replace(SMALL_RECIPE.flow, landed_px=0.0)

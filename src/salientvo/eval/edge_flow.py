@@ -185,11 +185,35 @@ class TrueGateAudit(EdgeAudit):
         return FlowPrediction(out.delta, torch.where(keep, out.weight, 0.0), out.hidden)
 
 
+class TrueVisibilityAudit(EdgeAudit):
+    """Diagnostic: the predictor's δ and confidence, but confidence 0 wherever the patch's
+    point cannot be seen in the target frame (occluded, behind it or out of its view)."""
+
+    def intervene(self, request, out, truth, visible):
+        return FlowPrediction(out.delta, _zero_where_hidden(out.weight, visible), out.hidden)
+
+
+class TrueDeltaVisibilityAudit(TrueDeltaAudit):
+    """Diagnostic: the true δ on every visible edge and confidence 0 on the rest; the
+    predictor's confidence kept on the visible ones."""
+
+    def intervene(self, request, out, truth, visible):
+        true_delta = super().intervene(request, out, truth, visible)
+        weight = _zero_where_hidden(out.weight, visible)
+        return FlowPrediction(true_delta.delta, weight, out.hidden)
+
+
+def _zero_where_hidden(weight: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+    return torch.where(visible[:, None], weight, torch.zeros_like(weight))
+
+
 #: the audits by name (benchmarks/vo_edge_flow.py --intervene)
 INTERVENTIONS: dict[str, type[EdgeAudit]] = {
     "none": EdgeAudit,
     "true-delta": TrueDeltaAudit,
     "true-gate": TrueGateAudit,
+    "true-visibility": TrueVisibilityAudit,
+    "true-delta-visibility": TrueDeltaVisibilityAudit,
 }
 
 

@@ -51,6 +51,11 @@ class AugmentConfig:
     grayscale_probability: float = 0.1
 
 
+#: the flow pre-training's choices of what trains the confidence (see
+#: :attr:`HomographyStageConfig.confidence_target`)
+CONFIDENCE_TARGETS = ("nll", "landed")
+
+
 @dataclass(frozen=True)
 class HomographyStageConfig:
     """Homography pre-training (paper §III-B): one sub-stage (feature or flow).
@@ -84,6 +89,14 @@ class HomographyStageConfig:
     #: confidence too: their NLL with δ detached (the homography still says where the
     #: point is), so that the confidence learns to fall where the point cannot be seen
     hidden_confidence: bool = False
+    #: what trains the confidence. "nll": the flow NLL itself (eq. 7; its optimum is
+    #: Σ = min(1, 1/e²), over edges the network cannot tell apart 1/mean(e²), which a few
+    #: far edges pull down for all). "landed": a binary cross-entropy of each axis'
+    #: confidence against whether this update's δ lands within ``landed_px`` of the truth
+    #: (its optimum is the probability of landing), δ still trained by the NLL's weighted
+    #: squared error with the confidence held fixed
+    confidence_target: str = "nll"
+    landed_px: float = 1.0
     #: γ of the feature loss (logits are γ · cosine similarity)
     temperature: float = 10.0
     weight_salient: float = 1.0
@@ -93,6 +106,13 @@ class HomographyStageConfig:
     def __post_init__(self) -> None:
         if self.sub_stage not in ("feature", "flow"):
             raise ValueError(f"sub_stage must be 'feature' or 'flow', got {self.sub_stage!r}")
+        if self.confidence_target not in CONFIDENCE_TARGETS:
+            raise ValueError(
+                f"confidence_target must be one of {CONFIDENCE_TARGETS}, "
+                f"got {self.confidence_target!r}"
+            )
+        if self.landed_px <= 0:
+            raise ValueError("landed_px must be positive")
         if not 0 <= self.far_fraction <= 1:
             raise ValueError("far_fraction must be in [0, 1]")
         low, high = self.far_displacement_px

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 
 from salientvo.data.homography import HomographySample, apply_homography
 from salientvo.geometry.reprojection import patch_offsets
@@ -28,7 +29,7 @@ from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.encoder import normalise_images
 from salientvo.nn.network import SalientVONet
 from salientvo.train.config import HomographyStageConfig
-from salientvo.train.losses import feature_loss, flow_nll, masked_mean
+from salientvo.train.losses import MIN_CONFIDENCE, feature_loss, flow_nll, masked_mean
 from salientvo.train.unroll import edges_between, select_patches
 from salientvo.vo.predictor import feature_to_image, image_to_feature
 
@@ -149,11 +150,36 @@ def _flow_term(
     config: HomographyStageConfig,
 ) -> torch.Tensor:
     """One iteration's L_δ: the NLL over the visible edges; with ``hidden_confidence`` over
-    every edge, the hidden ones with δ detached (they train the confidence only)."""
-    if not config.hidden_confidence:
-        return masked_mean(flow_nll(delta_true, delta, weight), visible)
-    delta = torch.where(visible[:, None], delta, delta.detach())
-    return flow_nll(delta_true, delta, weight).mean()
+    every edge, the hidden ones with δ detached (they train the confidence only). With
+    ``confidence_target`` "landed" the confidence is trained by :func:`landed_loss`
+    instead and the NLL trains δ only."""
+    if config.hidden_confidence:
+        delta = torch.where(visible[:, None], delta, delta.detach())
+        mask = torch.ones_like(visible)
+    else:
+        mask = visible
+    if config.confidence_target == "nll":
+        return masked_mean(flow_nll(delta_true, delta, weight), mask)
+    # the NLL's gradient for δ (w held fixed), and the confidence's own target
+    nll = flow_nll(delta_true, delta, weight.detach())
+    landed = landed_loss(delta_true, delta.detach(), weight, visible, config.landed_px)
+    return masked_mean(nll, visible) + masked_mean(landed, mask)
+
+
+def landed_loss(
+    delta_true: torch.Tensor,
+    delta: torch.Tensor,
+    weight: torch.Tensor,
+    visible: torch.Tensor,
+    landed_px: float,
+) -> torch.Tensor:
+    """(E,) binary cross-entropy, summed over the two axes, of the confidence (E, 2)
+    against whether δ lands within ``landed_px`` of the truth on a visible edge (target 1)
+    or not (target 0: a miss, or a point that cannot be seen)."""
+    landed = visible & ((delta_true - delta).norm(dim=-1) <= landed_px)
+    target = landed[:, None].to(weight.dtype).expand_as(weight)
+    w = weight.clamp(MIN_CONFIDENCE, 1 - MIN_CONFIDENCE)
+    return F.binary_cross_entropy(w, target, reduction="none").sum(-1)
 
 
 def start_displacements(
