@@ -109,7 +109,7 @@ def test_summary_bins_and_errors():
     assert summary.converged_by_age[0].share == 0.25 and summary.converged_by_age[1].share == 0.25
     assert [row.share for row in summary.by_gap] == [0.5, 0.25, 0.0, 0.0, 0.25]
     assert summary.by_gap[-1].label == ">= 9" and summary.by_gap[-1].before_px == 9.0
-    assert summary.hidden_weight == 0.25
+    assert summary.hidden_weight == 0.25 and summary.hidden_share == 0.2
     assert summary.weighted_after_px == pytest.approx((0.1 + 0.15 + 1.0) / 2.5)
     assert summary.landed_share == 0.75 and summary.landed_auc == 1.0
     assert "residual before" in summary.table()

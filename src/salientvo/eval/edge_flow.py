@@ -243,6 +243,8 @@ class EdgeFlowSummary:
     by_gap: tuple[BinRow, ...]
     #: mean confidence of edges whose patch is not visible in the target frame
     hidden_weight: float
+    #: their share of all (edge, update) samples between two different frames
+    hidden_share: float
     #: confidence-weighted mean residual after the update, over visible edges
     weighted_after_px: float
     #: how well the confidence tells the edges whose δ lands within GATE_PX of the truth
@@ -262,9 +264,10 @@ class EdgeFlowSummary:
         lines += [
             "",
             f"{self.samples} visible (edge, update) samples; weight-averaged residual after "
-            f"the update {self.weighted_after_px:.2f} px; mean weight of occluded or "
-            f"out-of-view edges {self.hidden_weight:.2f}; {100 * self.landed_share:.0f} % "
-            f"land within {GATE_PX:g} px, confidence AUC for them {self.landed_auc:.3f}",
+            f"the update {self.weighted_after_px:.2f} px; occluded or out-of-view edges: "
+            f"{100 * self.hidden_share:.0f} % of all, mean weight {self.hidden_weight:.2f}; "
+            f"{100 * self.landed_share:.0f} % of the visible land within {GATE_PX:g} px, "
+            f"confidence AUC for them {self.landed_auc:.3f}",
         ]
         return "\n".join(lines)
 
@@ -349,6 +352,7 @@ def summarise(samples: EdgeSamples) -> EdgeFlowSummary:
         converged_by_age=by_age,
         by_gap=by_gap,
         hidden_weight=float(hidden.mean()) if len(hidden) else float("nan"),
+        hidden_share=len(hidden) / (len(hidden) + total),
         weighted_after_px=float((weight * columns["after_px"]).sum() / max(weight.sum(), 1e-12)),
         landed_auc=separation_auc(weight, landed),
         landed_share=float(landed.mean()),
