@@ -1,7 +1,7 @@
 """A network's flow on the odometry's own edges, against the rendered truth.
 
     PYTHONPATH=. python benchmarks/vo_edge_flow.py [WEIGHTS ...] [--root DIR]
-        [--sequences NAME ...] [--updates-per-frame N]
+        [--sequences NAME ...] [--updates-per-frame N] [--patch-lifetime N]
         [--intervene none|true-delta|true-gate|true-visibility|true-delta-visibility]
         [--out out/vo_edge_flow]
 
@@ -14,7 +14,8 @@ median residual before and after the network's δ, the median |δ| and the mean 
 then edges that were already within 1 px, by age (the how-many-th update of the edge).
 Sequences: ``--root`` (TartanAir layout with depth), else the motion-model sweep's tuning set
 rendered here (see benchmarks/flow_correction.py); ``--sequences`` keeps only those names.
-Also printed: the odometry's ATE per sequence (Sim(3)-aligned).
+Also printed: the odometry's ATE per sequence (Sim(3)-aligned). ``--updates-per-frame`` and
+``--patch-lifetime`` change those two settings of the CPU preset.
 
 ``--intervene`` is a diagnostic: what the odometry receives is partly replaced by the truth
 (the table still shows the network's own answers). ``true-delta``: on every visible edge
@@ -46,6 +47,12 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=None)
     parser.add_argument("--sequences", nargs="*", default=None, help="names to keep")
     parser.add_argument("--updates-per-frame", type=int, default=CPU_PRESET.updates_per_frame)
+    parser.add_argument(
+        "--patch-lifetime",
+        type=int,
+        default=CPU_PRESET.patch_lifetime,
+        help="frames a patch gets edges to (the CPU preset's by default)",
+    )
     parser.add_argument("--intervene", choices=sorted(INTERVENTIONS), default="none")
     parser.add_argument("--out", type=Path, default=Path("out/vo_edge_flow"))
     args = parser.parse_args()
@@ -55,14 +62,17 @@ def main() -> None:
         sequences = [s for s in sequences if s.name in set(args.sequences)]
         if not sequences:
             parser.error(f"none of {args.sequences} found")
-    config = replace(CPU_PRESET, updates_per_frame=args.updates_per_frame)
+    config = replace(
+        CPU_PRESET, updates_per_frame=args.updates_per_frame, patch_lifetime=args.patch_lifetime
+    )
     names = ", ".join(s.name for s in sequences)
     for weights in args.weights:
         file = None if weights == "shipped" else weights
         predictor = build_odometry(config, file).odometry.predictor
         result = audit_edges(predictor, sequences, config, INTERVENTIONS[args.intervene])
         print(
-            f"\n{weights} ({config.updates_per_frame} update(s) per frame, intervention "
+            f"\n{weights} ({config.updates_per_frame} update(s) per frame, patch lifetime "
+            f"{config.patch_lifetime}, intervention "
             f"{args.intervene}; {names})\n"
         )
         print(result.summary.table())
