@@ -1,7 +1,7 @@
 """A network's flow on the odometry's own edges, against the rendered truth.
 
     PYTHONPATH=. python benchmarks/vo_edge_flow.py [WEIGHTS ...] [--root DIR]
-        [--sequences NAME ...] [--updates-per-frame N] [--patch-lifetime N]
+        [--sequences NAME ...] [--updates-per-frame N] [--patch-lifetime N] [--image-margin PX]
         [--intervene none|true-delta|true-gate|true-visibility|true-delta-visibility]
         [--out out/vo_edge_flow]
 
@@ -14,8 +14,10 @@ median residual before and after the network's δ, the median |δ| and the mean 
 then edges that were already within 1 px, by age (the how-many-th update of the edge).
 Sequences: ``--root`` (TartanAir layout with depth), else the motion-model sweep's tuning set
 rendered here (see benchmarks/flow_correction.py); ``--sequences`` keeps only those names.
-Also printed: the odometry's ATE per sequence (Sim(3)-aligned). ``--updates-per-frame`` and
-``--patch-lifetime`` change those two settings of the CPU preset.
+Also printed: the odometry's ATE per sequence (Sim(3)-aligned). ``--updates-per-frame``,
+``--patch-lifetime`` and ``--image-margin`` (the BA's ``image_margin_px``: edges reprojected
+further outside the 1/4-resolution image are left out) change those settings of the CPU
+preset.
 
 ``--intervene`` is a diagnostic: what the odometry receives is partly replaced by the truth
 (the table still shows the network's own answers). ``true-delta``: on every visible edge
@@ -53,6 +55,7 @@ def main() -> None:
         default=CPU_PRESET.patch_lifetime,
         help="frames a patch gets edges to (the CPU preset's by default)",
     )
+    parser.add_argument("--image-margin", type=float, default=CPU_PRESET.ba.image_margin_px)
     parser.add_argument("--intervene", choices=sorted(INTERVENTIONS), default="none")
     parser.add_argument("--out", type=Path, default=Path("out/vo_edge_flow"))
     args = parser.parse_args()
@@ -63,7 +66,10 @@ def main() -> None:
         if not sequences:
             parser.error(f"none of {args.sequences} found")
     config = replace(
-        CPU_PRESET, updates_per_frame=args.updates_per_frame, patch_lifetime=args.patch_lifetime
+        CPU_PRESET,
+        updates_per_frame=args.updates_per_frame,
+        patch_lifetime=args.patch_lifetime,
+        ba=replace(CPU_PRESET.ba, image_margin_px=args.image_margin),
     )
     names = ", ".join(s.name for s in sequences)
     for weights in args.weights:
@@ -72,7 +78,8 @@ def main() -> None:
         result = audit_edges(predictor, sequences, config, INTERVENTIONS[args.intervene])
         print(
             f"\n{weights} ({config.updates_per_frame} update(s) per frame, patch lifetime "
-            f"{config.patch_lifetime}, intervention "
+            f"{config.patch_lifetime}, image margin {config.ba.image_margin_px:g} px, "
+            f"intervention "
             f"{args.intervene}; {names})\n"
         )
         print(result.summary.table())
