@@ -166,3 +166,33 @@ def test_patch_confidence_reports_the_last_updates_weights(tmp_path):
     assert picture.centres.min() >= 0 and picture.centres[:, 0].max() < 160
     with pytest.raises(IndexError):
         vo.patch_confidence(100)
+
+
+class TimidOracle(BlackoutOracle):
+    """The blackout oracle with every confidence scaled far below the absolute lost bound:
+    a network calibrated lower than the shipped one."""
+
+    SCALE = 0.04
+
+    def predict(self, request):
+        out = super().predict(request)
+        out.weight.mul_(self.SCALE)
+        return out
+
+
+def test_a_low_confidence_everywhere_is_not_lost_but_a_drop_in_it_is(tmp_path):
+    seq = render(tmp_path, SceneFamily.ROOM, MotionKind.WALK)
+    assert CPU_PRESET.lost_confidence > TimidOracle.SCALE
+    K = torch.tensor(seq.calibration.intrinsics)
+
+    def statuses(dark: range) -> list[TrackingStatus]:
+        vo = VisualOdometry(TimidOracle(seq, CPU_PRESET.patches_per_frame, dark), CPU_PRESET)
+        image = lambda i: torch.from_numpy(seq.image(i)).permute(2, 0, 1)  # noqa: E731
+        return [vo.track(image(i), float(seq.timestamps[i]), K).status for i in range(len(seq))]
+
+    steady = statuses(range(0))
+    assert TrackingStatus.LOST not in steady and steady[-1] is TrackingStatus.TRACKING
+    dark = range(40, 50)
+    dimmed = statuses(dark)
+    assert dimmed[39] is TrackingStatus.TRACKING and dimmed[40] is TrackingStatus.LOST
+    assert TrackingStatus.REINITIALISED in dimmed[45:]

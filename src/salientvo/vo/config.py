@@ -46,6 +46,12 @@ class VOConfig:
     static_flow: float = 2.0
     #: the newest frame is lost when the mean confidence of the edges into it is below this
     lost_confidence: float = 0.05
+    #: ... and below this fraction of the median of the last ``lost_history_frames``
+    #: tracked frames' (so that a network whose confidence is low everywhere, e.g. one
+    #: that gives the many far-off edges of new patches almost none, is not lost on every
+    #: frame: docs/benchmarks.md, twelfth session)
+    lost_relative: float = 0.25
+    lost_history_frames: int = 20
     #: after this many lost frames in a row the graph is started again from the last pose
     lost_frames_to_reset: int = 5
     selection: PatchSelectionMode = PatchSelectionMode.SALIENT
@@ -62,6 +68,8 @@ class VOConfig:
         if self.patch_lifetime < 1 or self.patch_lifetime > self.removal_window:
             raise ValueError("need 1 <= patch_lifetime <= removal_window")
         check_damping(self.translation_damping, self.rotation_damping)
+        if not 0 < self.lost_relative <= 1 or self.lost_history_frames < 1:
+            raise ValueError("need 0 < lost_relative <= 1 and lost_history_frames >= 1")
         if self.init_frames < 2:
             raise ValueError("init_frames must be at least 2")
         if self.keyframe_index < 1 or self.keyframe_index + 1 >= self.init_frames:

@@ -25,7 +25,7 @@ processed frame gets a pose in the final trajectory.
 from __future__ import annotations
 
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -169,6 +169,8 @@ class VisualOdometry:
         #: the pose a new graph starts from (the identity at first, the last pose after a restart)
         self.resume_pose = SE3.identity(dtype=self.dtype).data
         self.last_confidence = 1.0
+        #: the newest frame's confidence at the last tracked frames (for the lost rule)
+        self.tracked_confidences: deque[float] = deque(maxlen=self.config.lost_history_frames)
         self.retired_points: list[torch.Tensor] = []
         self.retired_colours: list[torch.Tensor] = []
 
@@ -212,6 +214,8 @@ class VisualOdometry:
             for _ in range(self.config.init_iterations):
                 self._update()
             self.initialised = True
+            # the level the lost rule compares with (this network's, on this scene)
+            self.tracked_confidences.append(self.last_confidence)
             if self.restarted:
                 self.restarted = False
                 return FrameResult(
@@ -226,7 +230,7 @@ class VisualOdometry:
     def _after_update(self, frame: int, timestamp: float) -> FrameResult:
         """Lost-frame bookkeeping, then keyframe removal and retirement."""
         pose = self._pose_of(frame)
-        if self.last_confidence < self.config.lost_confidence:
+        if self._newest_lost():
             self.lost_count += 1
             if self.lost_count >= self.config.lost_frames_to_reset:
                 self._restart()
@@ -235,9 +239,21 @@ class VisualOdometry:
                 self._retire_frames()
             return FrameResult(frame, timestamp, pose, TrackingStatus.LOST)
         self.lost_count = 0
+        self.tracked_confidences.append(self.last_confidence)
         self._remove_keyframe()
         self._retire_frames()
         return FrameResult(frame, timestamp, pose, TrackingStatus.TRACKING)
+
+    def _newest_lost(self) -> bool:
+        """The mean confidence into the newest frame is below the absolute bound and below
+        ``lost_relative`` of its recent median while tracking."""
+        c = self.config
+        if self.last_confidence >= c.lost_confidence:
+            return False
+        if not self.tracked_confidences:  # (initialisation records one: not reached)
+            return True
+        typical = float(np.median(np.asarray(self.tracked_confidences)))
+        return self.last_confidence < c.lost_relative * typical
 
     def _restart(self) -> None:
         """Give every graph frame its final pose and start a new graph from the last one
