@@ -9,6 +9,9 @@
 Every figure is an ATE RMSE after Sim(3) alignment (the evaluation code of `salientvo eval`).
 
     PYTHONPATH=. python benchmarks/model_bars.py [--weights FILE] [--trials N] [--out DIR]
+        [--patch-lifetime N] [--image-margin PX]
+
+(the last two replace the CPU preset's settings, as in `salientvo eval`)
 """
 
 from __future__ import annotations
@@ -54,14 +57,17 @@ def main() -> None:
     parser.add_argument("--weights", default=None, help="default: the shipped CPU model")
     parser.add_argument("--trials", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("out/model_bars"))
+    parser.add_argument("--patch-lifetime", type=int, default=None)
+    parser.add_argument("--image-margin", type=float, default=None)
     args = parser.parse_args()
+    graph = {"patch_lifetime": args.patch_lifetime, "image_margin_px": args.image_margin}
     rows = []
     for name, dataset, folder, size, bar in REAL:
         root = SEQUENCES / folder
         if not root.is_dir():
             rows.append(f"| {name} | skipped: {root} absent | | | |")
             continue
-        config = EvalConfig(weights=args.weights, trials=args.trials, resize=size)
+        config = EvalConfig(weights=args.weights, trials=args.trials, resize=size, **graph)
         r = _score(find_sequences(dataset, root), config, args.out / name)
         ok = r["ate"] is not None and r["ate"] <= bar and r["posed"] == 1.0
         ate = "×" if r["ate"] is None else f"{r['ate']:.3f}"
@@ -77,7 +83,7 @@ def main() -> None:
         folder = args.out / "synthetic" / label.replace(" ", "_")
         render_sequence(config, folder / "sequence")
         seq = read_tartanair(folder / "sequence")
-        eval_config = EvalConfig(weights=args.weights, trials=args.trials)
+        eval_config = EvalConfig(weights=args.weights, trials=args.trials, **graph)
         lights[label] = (_score([seq], eval_config, folder / "results"), seq)
     (a, seq_a), (b, seq_b) = lights["lights"], lights["constant light"]
     assert torch.equal(seq_a.ground_truth.T_world_cam.data, seq_b.ground_truth.T_world_cam.data)

@@ -71,6 +71,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="track every N-th frame (default 1, or the split's)",
     )
+    p.add_argument(
+        "--patch-lifetime",
+        type=int,
+        default=None,
+        help="frames a patch gets edges to (default: the preset's)",
+    )
+    p.add_argument(
+        "--image-margin",
+        type=float,
+        default=None,
+        help="the BA leaves out edges reprojected further than this many 1/4-resolution "
+        "pixels outside the image (default: the preset's)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument(
@@ -135,6 +148,8 @@ def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> Eva
         "precision": args.precision,
         "method": args.method,
         "dataset": args.dataset,
+        "patch_lifetime": args.patch_lifetime,
+        "image_margin_px": args.image_margin,
     }
     if split is None:
         return EvalConfig(**common)

@@ -103,6 +103,9 @@ class EvalConfig:
     #: patch selection at inference ("salient" or "random"; None: the preset's)
     selection: str | None = None
     removal_window: int | None = None
+    #: frames a patch gets edges to, and the BA's image margin (None: the preset's)
+    patch_lifetime: int | None = None
+    image_margin_px: float | None = None
     #: the motion model's damping factors (None: the preset's)
     translation_damping: float | None = None
     rotation_damping: float | None = None
@@ -118,6 +121,7 @@ class EvalConfig:
             raise ValueError(f"unknown preset {self.preset!r}")
         if self.trials < 1 or self.stride < 1:
             raise ValueError("trials and stride must be positive")
+        self.vo_config()  # the odometry overrides must make a valid configuration
 
     @property
     def frames(self) -> ResizeCrop:
@@ -134,12 +138,16 @@ class EvalConfig:
                     None if self.selection is None else PatchSelectionMode(self.selection),
                 ),
                 ("removal_window", self.removal_window),
+                ("patch_lifetime", self.patch_lifetime),
                 ("translation_damping", self.translation_damping),
                 ("rotation_damping", self.rotation_damping),
             )
             if value is not None
         }
-        return replace(PRESETS[self.preset], seed=self.seed + trial, **overrides)
+        preset = PRESETS[self.preset]
+        if self.image_margin_px is not None:
+            overrides["ba"] = replace(preset.ba, image_margin_px=self.image_margin_px)
+        return replace(preset, seed=self.seed + trial, **overrides)
 
     def to_dict(self) -> dict[str, Any]:
         """The settings and, under ``resolved``, the odometry settings they give."""

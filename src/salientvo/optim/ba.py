@@ -62,7 +62,12 @@ class BAConfig:
             raise ValueError(f"iterations must be >= 0, got {self.iterations}")
         if not 0 < self.inv_depth_min < self.inv_depth_max:
             raise ValueError("need 0 < inv_depth_min < inv_depth_max")
-        for name in ("pose_damping", "pose_damping_relative", "inv_depth_damping"):
+        for name in (
+            "pose_damping",
+            "pose_damping_relative",
+            "inv_depth_damping",
+            "image_margin_px",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be non-negative")
 
