@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 import torch
+from scipy.stats import rankdata
 
 from salientvo.data.sequence import ImageSequence
 from salientvo.eval.flow import TrueReprojection, true_reprojection
@@ -317,13 +318,7 @@ def separation_auc(score: np.ndarray, positive: np.ndarray) -> float:
     n_pos, n_neg = int(positive.sum()), int((~positive).sum())
     if n_pos == 0 or n_neg == 0:
         return float("nan")
-    order = np.argsort(score, kind="stable")
-    sorted_score = score[order]
-    ranks = np.empty(len(score))
-    # average ranks (1-based) over runs of equal scores
-    _, first, counts = np.unique(sorted_score, return_index=True, return_counts=True)
-    mean_rank = first + (counts + 1) / 2
-    ranks[order] = np.repeat(mean_rank, counts)
+    ranks = rankdata(score)  # 1-based, ties at their average rank (Mann-Whitney U)
     return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
