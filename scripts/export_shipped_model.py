@@ -1,27 +1,42 @@
 """Copy a trained model into the package with one manifest of everything it was trained on.
 
     python scripts/export_shipped_model.py RUNS_DIR
+    python scripts/export_shipped_model.py --after-shipped STAGE RUN_DIR
 
 RUNS_DIR holds pretrain/feature, pretrain/flow, pose and refine run folders, and
-optionally pose-extend (a second pose stage, recipe `small-extend`, between pose and refine).
+optionally pose-extend (a second pose stage, recipe `small-extend`, between pose and
+refine) and refine-slow (a second refining stage on sequences rendered at 30 frames/s,
+after refine). The last stage present gives the weights.
 
-Writes src/salientvo/models/salientvo-cpu-small.safetensors (the refine stage's weights,
-with the recipe and step counts added to the metadata) and ...manifest.json: photo paths
-relative to their data root, sequence names and folders, per stage.
+``--after-shipped STAGE RUN_DIR``: RUN_DIR is one more stage trained from the shipped
+weights (``--init`` the packaged file); its weights replace the shipped ones and the
+stage, named STAGE, is added to the shipped manifest (whose earlier stages' run folders
+need not exist any more).
+
+Writes src/salientvo/models/salientvo-cpu-small.safetensors (the recipe and step counts
+added to the metadata) and ...manifest.json: photo paths relative to their data root,
+sequence names, folders and frame rates, per stage.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
+from typing import Any
 
 from salientvo.models import CPU_MODEL_FILE
 from salientvo.nn.network import load_weights, save_weights
 
-STAGES = ("pretrain/feature", "pretrain/flow", "pose", "pose-extend", "refine")
-OPTIONAL_STAGES = {"pose-extend"}
+STAGES = ("pretrain/feature", "pretrain/flow", "pose", "pose-extend", "refine", "refine-slow")
+OPTIONAL_STAGES = {"pose-extend", "refine-slow"}
 MODELS = Path(__file__).resolve().parents[1] / "src" / "salientvo" / "models"
+MANIFEST = MODELS / CPU_MODEL_FILE.replace(".safetensors", ".manifest.json")
+#: what `salientvo synth` writes into each sequence folder (its frame rate among it)
+SYNTH_CONFIG = "synth_config.json"
+#: the frame rate of the sequences of manifests written before frame rates were recorded
+#: (the first shipped models' training sets were rendered at the renderer's default)
+LEGACY_FPS = 10.0
 
 
 def _relative(path: str, marker: str) -> str:
@@ -30,39 +45,88 @@ def _relative(path: str, marker: str) -> str:
     return path[i:] if i >= 0 else path
 
 
-def main() -> None:
-    runs = Path(sys.argv[1])
-    photos: set[str] = set()
-    sequences: dict[str, dict] = {}
-    validation: dict[str, dict] = {}
-    stages = {}
-    for stage in STAGES:
-        folder = runs / stage
-        if stage in OPTIONAL_STAGES and not folder.is_dir():
-            continue
+def _fps(folder: Path) -> float | None:
+    config = folder / SYNTH_CONFIG
+    if not config.is_file():
+        return None
+    return float(json.loads(config.read_text())["motion"]["fps"])
+
+
+class _Manifest:
+    """The union of several stages' manifests; a sequence is its name and frame rate
+    (the same scene rendered at two frame rates has one name)."""
+
+    def __init__(self) -> None:
+        self.stages: dict[str, dict[str, Any]] = {}
+        self.photos: set[str] = set()
+        self.entries: dict[str, dict[tuple[str, float | None], dict]] = {
+            "sequences": {},
+            "validation": {},
+        }
+
+    def add_stage(self, stage: str, folder: Path) -> None:
         manifest = json.loads((folder / "manifest.json").read_text())
         config = json.loads((folder / "config.json").read_text())
         steps = sum(1 for _ in (folder / "metrics.csv").open()) - 1
-        stages[stage] = {"recipe": config["recipe"], "steps": steps}
-        photos.update(_relative(p, "photos/") for p in manifest.get("photos", []))
-        for key, target in (("sequences", sequences), ("validation", validation)):
+        self.stages[stage] = {"recipe": config["recipe"], "steps": steps}
+        self.photos.update(_relative(p, "photos/") for p in manifest.get("photos", []))
+        for key, entries in self.entries.items():
             for s in manifest.get(key, []):
-                target[s["name"]] = {"frames": s["frames"], "folder": Path(s["folder"]).name}
-    model = load_weights(runs / "refine" / "weights.safetensors")
-    recipe = stages["refine"]["recipe"]
-    metadata = {"salientvo.recipe": recipe, "salientvo.stages": json.dumps(stages)}
+                fps = _fps(Path(s["folder"]))
+                entries[(s["name"], fps)] = {
+                    "name": s["name"],
+                    "frames": s["frames"],
+                    "folder": Path(s["folder"]).name,
+                    "fps": fps,
+                }
+
+    def add_exported(self, exported: dict[str, Any]) -> None:
+        self.stages.update(exported["stages"])
+        self.photos.update(exported["photos"])
+        for key, entries in self.entries.items():
+            for s in exported.get(key, []):
+                entry = {**s, "fps": s.get("fps", LEGACY_FPS)}
+                entries[(entry["name"], entry["fps"])] = entry
+
+    def as_json(self) -> dict[str, Any]:
+        def ordered(entries: dict) -> list[dict]:
+            return [entries[k] for k in sorted(entries, key=lambda k: (k[0], k[1] or 0.0))]
+
+        return {
+            "model": CPU_MODEL_FILE,
+            "stages": self.stages,
+            "photos": sorted(self.photos),
+            **{key: ordered(entries) for key, entries in self.entries.items()},
+        }
+
+
+def _write(weights: Path, manifest: _Manifest, last_stage: str) -> None:
+    model = load_weights(weights)
+    recipe = manifest.stages[last_stage]["recipe"]
+    metadata = {"salientvo.recipe": recipe, "salientvo.stages": json.dumps(manifest.stages)}
     save_weights(model, MODELS / CPU_MODEL_FILE, metadata=metadata)
-    manifest = {
-        "model": CPU_MODEL_FILE,
-        "stages": stages,
-        "photos": sorted(photos),
-        "sequences": [{"name": k, **v} for k, v in sorted(sequences.items())],
-        "validation": [{"name": k, **v} for k, v in sorted(validation.items())],
-    }
-    out = MODELS / CPU_MODEL_FILE.replace(".safetensors", ".manifest.json")
-    out.write_text(json.dumps(manifest, indent=1) + "\n")
+    MANIFEST.write_text(json.dumps(manifest.as_json(), indent=1) + "\n")
     size = (MODELS / CPU_MODEL_FILE).stat().st_size / 2**20
-    print(f"{MODELS / CPU_MODEL_FILE} ({size:.1f} MiB), {out}")
+    print(f"{MODELS / CPU_MODEL_FILE} ({size:.1f} MiB), {MANIFEST}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path, help="RUNS_DIR, or with --after-shipped RUN_DIR")
+    parser.add_argument("--after-shipped", metavar="STAGE", default=None)
+    args = parser.parse_args()
+    manifest = _Manifest()
+    if args.after_shipped is not None:
+        manifest.add_exported(json.loads(MANIFEST.read_text()))
+        if args.after_shipped in manifest.stages:
+            parser.error(f"the shipped model already has a stage {args.after_shipped!r}")
+        manifest.add_stage(args.after_shipped, args.runs)
+        _write(args.runs / "weights.safetensors", manifest, args.after_shipped)
+        return
+    present = [s for s in STAGES if not (s in OPTIONAL_STAGES and not (args.runs / s).is_dir())]
+    for stage in present:
+        manifest.add_stage(stage, args.runs / stage)
+    _write(args.runs / present[-1] / "weights.safetensors", manifest, present[-1])
 
 
 if __name__ == "__main__":

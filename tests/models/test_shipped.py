@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from safetensors import safe_open
 
 from salientvo.data.tartanair import read_tartanair
 from salientvo.models import CPU_MODEL_FILE, shipped_weights
@@ -54,6 +55,17 @@ def test_the_training_manifest_holds_no_evaluation_sequence() -> None:
     assert "shared/data/sequences" not in text and str(SEQUENCES) not in text
     for name in EVALUATION_NAMES:
         assert name not in text
+
+
+def test_the_manifest_and_the_weights_name_the_same_stages() -> None:
+    manifest = json.loads(MANIFEST.read_text())
+    with safe_open(str(shipped_weights(CPU_NETWORK)), "pt") as weights:
+        stages = json.loads(weights.metadata()["salientvo.stages"])
+    assert stages == manifest["stages"]
+    assert all(stage["steps"] > 0 for stage in stages.values())
+    # a scene rendered at two frame rates is two training sequences of one name
+    keys = [(s["name"], s["fps"]) for s in manifest["sequences"]]
+    assert len(keys) == len(set(keys)) and all(fps > 0 for _, fps in keys)
 
 
 @pytest.mark.slow
