@@ -11,7 +11,8 @@ from pathlib import Path
 
 from salientvo.nn.config import CPU_NETWORK, NetworkConfig
 
-#: the default model of the CPU preset, trained with the ``small`` recipe
+#: the default model of the CPU preset, trained with the ``small`` recipe and a second
+#: refining stage on 30 frames/s renders (MODEL_CARD.md)
 CPU_MODEL_FILE = "salientvo-cpu-small.safetensors"
 #: architecture → shipped weights file name
 SHIPPED_MODELS: dict[NetworkConfig, str] = {CPU_NETWORK: CPU_MODEL_FILE}
