@@ -3,6 +3,7 @@ depth; the manifest lists what was read."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -137,6 +138,9 @@ def test_pose_and_refine_run_without_depth_and_list_their_data(
     assert [s["name"] for s in manifest["validation"]] == ["c_room"]
     config = json.loads((tmp_path / "refine" / "config.json").read_text())
     assert config["stage"] == "refine" and config["settings"]["num_salient"] == 12
+    digest = hashlib.sha256(pose.weights.read_bytes()).hexdigest()
+    assert config["init"] == {"path": str(pose.weights.resolve()), "sha256": digest}
+    assert json.loads((tmp_path / "pose" / "config.json").read_text())["init"] is None
     metrics = (tmp_path / "pose" / "metrics.csv").read_text()
     assert "val_ate" in metrics.splitlines()[0]
 

@@ -3,12 +3,14 @@
 ``run_pretrain`` runs the feature sub-stage (``RUN/feature``), then the flow sub-stage
 (``RUN/flow``, starting from the feature sub-stage's weights); ``run_pose`` and
 ``run_refine`` run the odometry unroll on sequences with poses. Every run folder gets
-``config.json`` (the resolved recipe and stage settings) and ``manifest.json`` (every photo
-or sequence the stage may read, and the held-out validation sequences).
+``config.json`` (the resolved recipe and stage settings, and the path and SHA-256 of the
+weights it started from) and ``manifest.json`` (every photo or sequence the stage may
+read, and the held-out validation sequences).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -273,9 +275,25 @@ def _initial_model(recipe: Recipe, init: str | os.PathLike[str] | None, seed: in
     return model
 
 
-def _write_run_files(run_dir: Path, recipe: Recipe, stage: str, settings: Any, task) -> None:
+def _init_record(init: str | os.PathLike[str] | None) -> dict[str, str] | None:
+    """Which weights a stage started from: the file's path and SHA-256 (None: random)."""
+    if init is None:
+        return None
+    path = Path(init).resolve()
+    return {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def _write_run_files(
+    run_dir: Path,
+    recipe: Recipe,
+    stage: str,
+    settings: Any,
+    task,
+    init: str | os.PathLike[str] | None,
+) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     config = {"recipe": recipe.name, "stage": stage, "network": asdict(recipe.network)}
+    config["init"] = _init_record(init)
     config["settings"] = json.loads(json.dumps(asdict(settings), default=str))
     atomic_write_text(run_dir / CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True))
     atomic_write_text(run_dir / MANIFEST_FILE, json.dumps(task.manifest(), indent=2))
@@ -311,7 +329,7 @@ def run_pretrain(
         model = _initial_model(recipe, weights, stage.optim.seed).to(device)
         task = PretrainTask(model, stage, photos)
         if info.is_main:
-            _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task)
+            _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task, weights)
         # --resume continues the sub-stage in progress; the next one starts afresh.
         can_resume = resume and (run_dir / CHECKPOINT_DIR).is_dir()
         result = train(task, stage.optim, run_dir, can_resume, info, progress, stop_after)
@@ -350,5 +368,5 @@ def run_pose_stage(
     task = PoseTask(model, settings, sequences, held_out, info, photos)
     run_dir = Path(out)
     if info.is_main:
-        _write_run_files(run_dir, recipe, stage, settings, task)
+        _write_run_files(run_dir, recipe, stage, settings, task, init)
     return train(task, settings.optim, run_dir, resume, info, progress, stop_after)
