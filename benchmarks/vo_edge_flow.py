@@ -79,8 +79,7 @@ def main() -> None:
         print(
             f"\n{weights} ({config.updates_per_frame} update(s) per frame, patch lifetime "
             f"{config.patch_lifetime}, image margin {config.ba.image_margin_px:g} px, "
-            f"intervention "
-            f"{args.intervene}; {names})\n"
+            f"intervention {args.intervene}; {names})\n"
         )
         print(result.summary.table())
         ates = ", ".join(f"{name} {ate:.3f}" for name, ate in result.ate_m.items())

@@ -25,6 +25,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from salientvo.data.synthetic.sequence import CONFIG_FILE as SYNTH_CONFIG
+from salientvo.data.synthetic.sequence import SynthConfig
 from salientvo.models import CPU_MODEL_FILE
 from salientvo.nn.network import load_weights, save_weights
 
@@ -32,8 +34,6 @@ STAGES = ("pretrain/feature", "pretrain/flow", "pose", "pose-extend", "refine", 
 OPTIONAL_STAGES = {"pose-extend", "refine-slow"}
 MODELS = Path(__file__).resolve().parents[1] / "src" / "salientvo" / "models"
 MANIFEST = MODELS / CPU_MODEL_FILE.replace(".safetensors", ".manifest.json")
-#: what `salientvo synth` writes into each sequence folder (its frame rate among it)
-SYNTH_CONFIG = "synth_config.json"
 #: the frame rate of the sequences of manifests written before frame rates were recorded
 #: (the first shipped models' training sets were rendered at the renderer's default)
 LEGACY_FPS = 10.0
@@ -49,7 +49,7 @@ def _fps(folder: Path) -> float | None:
     config = folder / SYNTH_CONFIG
     if not config.is_file():
         return None
-    return float(json.loads(config.read_text())["motion"]["fps"])
+    return SynthConfig.from_json(config.read_text()).motion.fps
 
 
 class _Manifest:
@@ -123,7 +123,7 @@ def main() -> None:
         manifest.add_stage(args.after_shipped, args.runs)
         _write(args.runs / "weights.safetensors", manifest, args.after_shipped)
         return
-    present = [s for s in STAGES if not (s in OPTIONAL_STAGES and not (args.runs / s).is_dir())]
+    present = [s for s in STAGES if s not in OPTIONAL_STAGES or (args.runs / s).is_dir()]
     for stage in present:
         manifest.add_stage(stage, args.runs / stage)
     _write(args.runs / present[-1] / "weights.safetensors", manifest, present[-1])
