@@ -15,6 +15,7 @@ from salientvo.data.synthetic.scene import SceneFamily
 from salientvo.data.synthetic.sequence import (
     SynthConfig,
     dataset_configs,
+    render_dataset_sequence,
     render_sequence,
     write_preview,
 )
@@ -130,9 +131,8 @@ def main(args: argparse.Namespace) -> int:
         out = args.out / name if name else args.out
         with tqdm(total=job.frames, desc=name or out.name, unit="frame", leave=True) as bar:
             try:
-                result = render_sequence(
-                    job, out, overwrite=args.overwrite, on_frame=lambda _: bar.update()
-                )
+                render = render_dataset_sequence if name else render_sequence
+                result = render(job, out, overwrite=args.overwrite, on_frame=lambda _: bar.update())
             except (FileExistsError, RuntimeError) as exc:
                 print(f"salientvo synth: error: {exc}", file=sys.stderr)
                 return 1

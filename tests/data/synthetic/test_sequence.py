@@ -8,17 +8,20 @@ import numpy as np
 import pytest
 import torch
 
+from salientvo.data.synthetic import sequence as sequence_module
 from salientvo.data.synthetic.effects import (
     LIGHTS_PRESET,
     EffectsConfig,
     frame_lighting,
     parse_effects,
 )
-from salientvo.data.synthetic.motion import MotionConfig, MotionKind, generate_path
+from salientvo.data.synthetic.motion import MotionConfig, MotionKind, NoPathError, generate_path
 from salientvo.data.synthetic.scene import SceneFamily, build_scene
 from salientvo.data.synthetic.sequence import (
+    FALLBACK_SEED_STRIDE,
     SynthConfig,
     dataset_configs,
+    render_dataset_sequence,
     render_sequence,
     write_preview,
 )
@@ -203,6 +206,34 @@ def test_dataset_configs_cover_every_family_and_differ():
     assert {c.scene for _, c in configs} == set(SceneFamily)
     assert len({c.seed for _, c in configs}) == 8
     assert all(name.split("_")[1] == c.scene for name, c in configs)
+
+
+def test_a_scene_without_a_path_writes_nothing_and_a_dataset_redraws_it(tmp_path, monkeypatch):
+    real = sequence_module.generate_path
+
+    def no_path_for_the_first_seed(scene, config, frames, seed):
+        if seed == SMALL.seed + 1:
+            raise NoPathError("no path (test)")
+        return real(scene, config, frames, seed=seed)
+
+    monkeypatch.setattr(sequence_module, "generate_path", no_path_for_the_first_seed)
+    with pytest.raises(NoPathError):
+        render_sequence(SMALL, tmp_path / "single")
+    assert not (tmp_path / "single").exists()
+    # A dataset sequence falls back to the next seed, recorded in its config file, and a
+    # second run finds it cached.
+    result = render_dataset_sequence(SMALL, tmp_path / "seq")
+    assert result.rendered == SMALL.frames
+    written = SynthConfig.from_json((tmp_path / "seq" / "synth_config.json").read_text())
+    assert written == replace(SMALL, seed=SMALL.seed + FALLBACK_SEED_STRIDE)
+    assert render_dataset_sequence(SMALL, tmp_path / "seq").rendered == 0
+
+
+def test_a_dataset_sequence_that_fits_no_seed_is_a_clear_error(tmp_path):
+    cramped = replace(SMALL, motion=MotionConfig(clearance_m=50.0))
+    with pytest.raises(NoPathError, match="fallback seeds"):
+        render_dataset_sequence(cramped, tmp_path / "seq")
+    assert not (tmp_path / "seq").exists()
 
 
 def test_gradual_illumination_follows_a_smooth_cycle():

@@ -42,6 +42,10 @@ LANE_OFFSET_M = 2.0
 LANE_GAIN = 0.15
 
 
+class NoPathError(RuntimeError):
+    """No camera path of the asked length keeps the clearance in this scene."""
+
+
 class MotionKind(StrEnum):
     WALK = "walk"
     FORWARD = "forward"
@@ -140,6 +144,10 @@ def _smooth_noise(rng: np.random.Generator, n: int, dt: float, frequency_hz: flo
 def _start(scene: Scene, rng: np.random.Generator, clearance: float, height: float) -> np.ndarray:
     lo = scene.bounds_lo + 2 * clearance
     hi = scene.bounds_hi - 2 * clearance
+    if np.any(hi < lo):
+        raise NoPathError(
+            f"a clearance of {clearance} m leaves no room in the {scene.family} scene"
+        )
     for _ in range(1000):
         p = rng.uniform(lo, hi)
         p[2] = -height
@@ -149,7 +157,7 @@ def _start(scene: Scene, rng: np.random.Generator, clearance: float, height: flo
             p[1] = rng.choice([-1.0, 1.0]) * rng.uniform(0.5, LANE_OFFSET_M)
         if float(scene.clearance(p[None])[0]) > 2 * clearance:
             return p
-    raise RuntimeError(f"no free starting position found in the {scene.family} scene")
+    raise NoPathError(f"no free starting position found in the {scene.family} scene")
 
 
 def _simulate(scene: Scene, cfg: MotionConfig, frames: int, rng: np.random.Generator) -> CameraPath:
@@ -251,7 +259,7 @@ def generate_path(scene: Scene, config: MotionConfig, frames: int, seed: int) ->
         path = _simulate(scene, config, frames, rng)
         if float(scene.clearance(path.positions).min()) >= config.clearance_m:
             return path
-    raise RuntimeError(
+    raise NoPathError(
         f"could not find a {frames}-frame '{config.kind}' path keeping {config.clearance_m} m "
         f"of clearance in this {scene.family} scene; lower the speed or the frame count"
     )

@@ -216,9 +216,12 @@ def _draw_quad(quad: Quad, scene: Scene, cov: _Coverage, mask: np.ndarray, out: 
         mx = tx[window] * scale
         my = ty[window] * scale
         # remap wraps with BORDER_WRAP but holds coordinates in 16 bits: fold large ones.
+        # Pixels of the window outside the quad may hold NaN (rays parallel to its plane);
+        # they are never copied out.
         if max(float(np.nanmax(mx)), float(np.nanmax(my))) > REMAP_COORD_LIMIT:
-            mx = np.mod(mx, np.float32(image.shape[1]))
-            my = np.mod(my, np.float32(image.shape[0]))
+            with np.errstate(invalid="ignore"):
+                mx = np.mod(mx, np.float32(image.shape[1]))
+                my = np.mod(my, np.float32(image.shape[0]))
         sampled = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         sampled *= shade
         np.copyto(out[window], sampled, where=sel[window][..., None])

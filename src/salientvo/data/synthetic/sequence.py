@@ -34,7 +34,13 @@ from salientvo.data.synthetic.effects import (
     frame_lighting,
     quantise,
 )
-from salientvo.data.synthetic.motion import CameraPath, MotionConfig, MotionKind, generate_path
+from salientvo.data.synthetic.motion import (
+    CameraPath,
+    MotionConfig,
+    MotionKind,
+    NoPathError,
+    generate_path,
+)
 from salientvo.data.synthetic.render import PinholeCamera, RenderConfig, render_colour, render_depth
 from salientvo.data.synthetic.scene import SceneFamily, SceneOptions, build_scene
 from salientvo.data.synthetic.textures import TextureLibrary
@@ -46,6 +52,10 @@ COMPLETE_FILE = ".complete"
 #: a street is this much longer than the distance driven (metres)
 STREET_MARGIN_M = 40.0
 PREVIEW_FRAMES = 8
+#: a dataset sequence whose scene has no path that keeps the clearance is redrawn with the
+#: seed plus this stride times the retry (the seed used is recorded in its config file)
+FALLBACK_SEED_STRIDE = 1_000_003
+MAX_FALLBACK_SEEDS = 8
 #: SynthConfig fields added after sequences were first rendered: written to the config file
 #: only when they differ from their default
 OPTIONAL_SINCE_FIRST_RELEASE = ("finishes",)
@@ -131,14 +141,21 @@ def _scene_options(config: SynthConfig) -> SceneOptions:
     )
 
 
-def _prepare(out: Path, config: SynthConfig, overwrite: bool) -> bool:
-    """Make the folder ready; return True when it already holds the finished sequence."""
+def _is_cached(out: Path, config: SynthConfig) -> bool:
+    """True when ``out`` already holds the finished sequence of ``config``."""
+    config_path = out / CONFIG_FILE
+    return (
+        config_path.is_file()
+        and config_path.read_text() == config.to_json()
+        and (out / COMPLETE_FILE).is_file()
+    )
+
+
+def _prepare(out: Path, config: SynthConfig, overwrite: bool) -> None:
+    """Make the folder ready for rendering ``config`` (not already finished)."""
     config_path = out / CONFIG_FILE
     if config_path.is_file():
-        same = config_path.read_text() == config.to_json()
-        if same and (out / COMPLETE_FILE).is_file():
-            return True
-        if not same:
+        if config_path.read_text() != config.to_json():
             if not overwrite:
                 raise FileExistsError(
                     f"{out} holds a sequence rendered with another configuration; "
@@ -152,7 +169,6 @@ def _prepare(out: Path, config: SynthConfig, overwrite: bool) -> bool:
     (out / "image_left").mkdir(parents=True, exist_ok=True)
     (out / "depth_left").mkdir(parents=True, exist_ok=True)
     atomic_write_text(config_path, config.to_json())
-    return False
 
 
 def _blurred_colour(scene, camera, path: CameraPath, frame: int, config: SynthConfig) -> np.ndarray:
@@ -176,9 +192,12 @@ def render_sequence(
     overwrite: bool = False,
     on_frame: Callable[[int], None] | None = None,
 ) -> RenderedSequence:
-    """Render (or finish, or reuse) the sequence of ``config`` in folder ``out``."""
+    """Render (or finish, or reuse) the sequence of ``config`` in folder ``out``.
+
+    Raises NoPathError, before anything is written, when the scene has no camera path
+    that keeps the clearance."""
     out = Path(out)
-    if _prepare(out, config, overwrite):
+    if _is_cached(out, config):
         return RenderedSequence(out, config.frames, 0)
     textures = TextureLibrary.build(
         config.photos,
@@ -188,6 +207,7 @@ def render_sequence(
     )
     scene = build_scene(config.scene, textures, seed=config.seed, options=_scene_options(config))
     path = generate_path(scene, config.motion, config.frames, seed=config.seed + 1)
+    _prepare(out, config, overwrite)
     camera = config.camera()
     poses = path.frame_poses()
     write_pose_file(out / "pose_left.txt", poses)
@@ -344,6 +364,24 @@ def dataset_configs(count: int, base: SynthConfig) -> list[tuple[str, SynthConfi
     return out
 
 
+def render_dataset_sequence(
+    config: SynthConfig,
+    out: str | os.PathLike[str],
+    overwrite: bool = False,
+    on_frame: Callable[[int], None] | None = None,
+) -> RenderedSequence:
+    """Render one sequence of a dataset; where its scene has no path that keeps the
+    clearance, redraw scene and path with fallback seeds (``FALLBACK_SEED_STRIDE``) so that a
+    dataset of any size renders. The seed used is the one in the folder's config file."""
+    for retry in range(MAX_FALLBACK_SEEDS + 1):
+        attempt = replace(config, seed=config.seed + retry * FALLBACK_SEED_STRIDE)
+        try:
+            return render_sequence(attempt, out, overwrite=overwrite, on_frame=on_frame)
+        except NoPathError as exc:
+            error = exc
+    raise NoPathError(f"{error} (tried {MAX_FALLBACK_SEEDS} fallback seeds)")
+
+
 def render_dataset(
     count: int,
     base: SynthConfig,
@@ -354,7 +392,7 @@ def render_dataset(
     """Render ``count`` varied sequences into ``root``/NAME (each cached and resumable)."""
     results = []
     for name, config in dataset_configs(count, base):
-        result = render_sequence(config, Path(root) / name, overwrite=overwrite)
+        result = render_dataset_sequence(config, Path(root) / name, overwrite=overwrite)
         results.append(result)
         if on_sequence is not None:
             on_sequence(name, result)
