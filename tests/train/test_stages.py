@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -19,7 +20,7 @@ from safetensors.torch import load_file
 from salientvo.cli.main import main
 from salientvo.nn.network import random_network
 from salientvo.train.clips import read_training_sequences
-from salientvo.train.config import MICRO_RECIPE, PerturbedStart, PhotoFlowConfig
+from salientvo.train.config import MICRO_RECIPE, PerturbedStart, PhotoFlowConfig, with_seed
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import WEIGHTS_FILE, TrainingError
 from salientvo.train.stages import PoseTask, PretrainTask, run_pose_stage, run_pretrain
@@ -222,6 +223,35 @@ def test_pretraining_stopped_early_resumes_to_the_same_weights(
     assert resumed.weights == tmp_path / "part" / "flow" / WEIGHTS_FILE
     a, b = load_file(full.weights), load_file(resumed.weights)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_run_resumes_only_with_the_settings_and_data_it_began_with(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    recipe = _short(steps=4)
+    data = sequence_root / "train"
+    run_pose_stage(recipe, "pose", data, tmp_path, stop_after=2)
+    with pytest.raises(TrainingError, match="another settings"):
+        run_pose_stage(with_seed(recipe, 1), "pose", data, tmp_path, resume=True)
+    subset = tmp_path.parent / f"{tmp_path.name}_subset"
+    subset.mkdir()
+    first = sorted(p for p in data.iterdir() if p.is_dir())[0]
+    shutil.copytree(first, subset / first.name)
+    with pytest.raises(TrainingError, match="another data"):
+        run_pose_stage(recipe, "pose", subset, tmp_path, resume=True)
+    assert run_pose_stage(recipe, "pose", data, tmp_path, resume=True).steps_done == 4
+
+
+def test_the_seed_option_sets_every_stage_and_is_recorded(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    seeded = with_seed(MICRO_RECIPE, 7)
+    stages = (seeded.feature, seeded.flow, seeded.pose, seeded.refine)
+    assert {stage.optim.seed for stage in stages} == {7}
+    args = ["train", "pose", "--recipe", "micro", "--data", str(sequence_root / "train")]
+    assert main([*args, "--out", str(tmp_path / "r"), "--seed", "7", "--stop-after", "1"]) == 0
+    config = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert config["settings"]["optim"]["seed"] == 7
 
 
 def test_validation_sequences_must_be_held_out(sequence_root: Path, tmp_path: Path) -> None:

@@ -18,7 +18,7 @@ from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.images import ImageReadError
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.nn.network import WeightsError
-from salientvo.train.config import RECIPES
+from salientvo.train.config import RECIPES, with_seed
 from salientvo.train.distributed import init_from_env
 from salientvo.train.loop import TrainingError
 from salientvo.train.stages import run_pose_stage, run_pretrain
@@ -59,6 +59,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="pose/refine: photos for the recipe's homography flow term (small-photoflow)",
     )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="training seed of every stage (default: the recipe's, 0); recorded in the run",
+    )
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     p.set_defaults(handler=main)
 
@@ -77,6 +83,8 @@ def _device(name: str) -> torch.device:
 
 def main(args: argparse.Namespace) -> int:
     recipe = RECIPES[args.recipe]
+    if args.seed is not None:
+        recipe = with_seed(recipe, args.seed)
     bar = None
 
     def progress(step: int, total: int, metrics: dict[str, float]) -> None:

@@ -504,6 +504,23 @@ def _micro() -> Recipe:
 
 MICRO_RECIPE = _micro()
 
+
+def with_seed(recipe: Recipe, seed: int) -> Recipe:
+    """The recipe with every stage's training seed (sample order, patches, augmentation and
+    a random network's initialisation) set to ``seed``."""
+
+    def seeded(stage):
+        return replace(stage, optim=replace(stage.optim, seed=seed))
+
+    return replace(
+        recipe,
+        feature=seeded(recipe.feature),
+        flow=seeded(recipe.flow),
+        pose=seeded(recipe.pose),
+        refine=seeded(recipe.refine),
+    )
+
+
 RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (

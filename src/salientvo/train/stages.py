@@ -290,13 +290,36 @@ def _write_run_files(
     settings: Any,
     task,
     init: str | os.PathLike[str] | None,
+    resume: bool,
 ) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     config = {"recipe": recipe.name, "stage": stage, "network": asdict(recipe.network)}
     config["init"] = _init_record(init)
     config["settings"] = json.loads(json.dumps(asdict(settings), default=str))
+    # as read back (tuples become lists)
+    config = json.loads(json.dumps(config, default=str))
+    manifest = json.loads(json.dumps(task.manifest()))
+    if resume:
+        _check_same_run(run_dir, config, manifest)
     atomic_write_text(run_dir / CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True))
-    atomic_write_text(run_dir / MANIFEST_FILE, json.dumps(task.manifest(), indent=2))
+    atomic_write_text(run_dir / MANIFEST_FILE, json.dumps(manifest, indent=2))
+
+
+def _check_same_run(run_dir: Path, config: dict[str, Any], manifest: dict[str, Any]) -> None:
+    """A resumed run must have the recipe, settings, start weights and data it began with
+    (runs written before the start weights were recorded are not checked for them)."""
+    differ = []
+    if (run_dir / CONFIG_FILE).is_file():
+        before = json.loads((run_dir / CONFIG_FILE).read_text())
+        differ = [k for k in config if k in before and before[k] != config[k]]
+    manifest_path = run_dir / MANIFEST_FILE
+    if manifest_path.is_file() and json.loads(manifest_path.read_text()) != manifest:
+        differ.append("data")
+    if differ:
+        raise TrainingError(
+            f"{run_dir} was started with another {', '.join(differ)}; resume it with the "
+            "same recipe, options and data, or start a new run folder"
+        )
 
 
 def run_pretrain(
@@ -328,10 +351,10 @@ def run_pretrain(
             continue
         model = _initial_model(recipe, weights, stage.optim.seed).to(device)
         task = PretrainTask(model, stage, photos)
-        if info.is_main:
-            _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task, weights)
         # --resume continues the sub-stage in progress; the next one starts afresh.
         can_resume = resume and (run_dir / CHECKPOINT_DIR).is_dir()
+        if info.is_main:
+            _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task, weights, can_resume)
         result = train(task, stage.optim, run_dir, can_resume, info, progress, stop_after)
         if result.steps_done < stage.optim.steps:  # stopped early: resume goes on from here
             return result
@@ -368,5 +391,5 @@ def run_pose_stage(
     task = PoseTask(model, settings, sequences, held_out, info, photos)
     run_dir = Path(out)
     if info.is_main:
-        _write_run_files(run_dir, recipe, stage, settings, task, init)
+        _write_run_files(run_dir, recipe, stage, settings, task, init, resume)
     return train(task, settings.optim, run_dir, resume, info, progress, stop_after)
