@@ -15,7 +15,7 @@ need not exist any more).
 
 Writes src/salientvo/models/salientvo-cpu-small.safetensors (the recipe and step counts
 added to the metadata) and ...manifest.json: photo paths relative to their data root,
-sequence names, folders and frame rates, per stage.
+sequence names, folders, frame rates and renderer seeds, per stage.
 """
 
 from __future__ import annotations
@@ -45,21 +45,24 @@ def _relative(path: str, marker: str) -> str:
     return path[i:] if i >= 0 else path
 
 
-def _fps(folder: Path) -> float | None:
+def _rendered_with(folder: Path) -> tuple[float | None, int | None]:
+    """A synthetic sequence's frame rate and seed (None, None for other sequences)."""
     config = folder / SYNTH_CONFIG
     if not config.is_file():
-        return None
-    return SynthConfig.from_json(config.read_text()).motion.fps
+        return None, None
+    synth = SynthConfig.from_json(config.read_text())
+    return synth.motion.fps, synth.seed
 
 
 class _Manifest:
-    """The union of several stages' manifests; a sequence is its name and frame rate
-    (the same scene rendered at two frame rates has one name)."""
+    """The union of several stages' manifests; a sequence is its name, frame rate and seed
+    (the same scene rendered at two frame rates has one name, and datasets of two seeds
+    share names)."""
 
     def __init__(self) -> None:
         self.stages: dict[str, dict[str, Any]] = {}
         self.photos: set[str] = set()
-        self.entries: dict[str, dict[tuple[str, float | None], dict]] = {
+        self.entries: dict[str, dict[tuple[str, float | None, int | None], dict]] = {
             "sequences": {},
             "validation": {},
         }
@@ -72,12 +75,13 @@ class _Manifest:
         self.photos.update(_relative(p, "photos/") for p in manifest.get("photos", []))
         for key, entries in self.entries.items():
             for s in manifest.get(key, []):
-                fps = _fps(Path(s["folder"]))
-                entries[(s["name"], fps)] = {
+                fps, seed = _rendered_with(Path(s["folder"]))
+                entries[(s["name"], fps, seed)] = {
                     "name": s["name"],
                     "frames": s["frames"],
                     "folder": Path(s["folder"]).name,
                     "fps": fps,
+                    "seed": seed,
                 }
 
     def add_exported(self, exported: dict[str, Any]) -> None:
@@ -85,12 +89,16 @@ class _Manifest:
         self.photos.update(exported["photos"])
         for key, entries in self.entries.items():
             for s in exported.get(key, []):
-                entry = {**s, "fps": s.get("fps", LEGACY_FPS)}
-                entries[(entry["name"], entry["fps"])] = entry
+                entry = {**s, "fps": s.get("fps", LEGACY_FPS), "seed": s.get("seed")}
+                entries[(entry["name"], entry["fps"], entry["seed"])] = entry
 
     def as_json(self) -> dict[str, Any]:
         def ordered(entries: dict) -> list[dict]:
-            return [entries[k] for k in sorted(entries, key=lambda k: (k[0], k[1] or 0.0))]
+            def order(key: tuple) -> tuple:
+                name, fps, seed = key
+                return name, fps or 0.0, -1 if seed is None else seed
+
+            return [entries[k] for k in sorted(entries, key=order)]
 
         return {
             "model": CPU_MODEL_FILE,

@@ -63,9 +63,12 @@ def test_the_manifest_and_the_weights_name_the_same_stages() -> None:
         stages = json.loads(weights.metadata()["salientvo.stages"])
     assert stages == manifest["stages"]
     assert all(stage["steps"] > 0 for stage in stages.values())
-    # a scene rendered at two frame rates is two training sequences of one name
-    keys = [(s["name"], s["fps"]) for s in manifest["sequences"]]
-    assert len(keys) == len(set(keys)) and all(fps > 0 for _, fps in keys)
+    # a scene rendered at two frame rates is two training sequences of one name, and
+    # datasets of two seeds share names: a sequence is its name, frame rate and seed
+    for key in ("sequences", "validation"):
+        keys = [(s["name"], s["fps"], s["seed"]) for s in manifest[key]]
+        assert len(keys) == len(set(keys))
+        assert all(fps > 0 and isinstance(seed, int) for _, fps, seed in keys)
 
 
 @pytest.mark.slow
