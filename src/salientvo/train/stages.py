@@ -295,8 +295,8 @@ def _write_run_files(
     run_dir.mkdir(parents=True, exist_ok=True)
     config = {"recipe": recipe.name, "stage": stage, "network": asdict(recipe.network)}
     config["init"] = _init_record(init)
-    config["settings"] = json.loads(json.dumps(asdict(settings), default=str))
-    # as read back (tuples become lists)
+    config["settings"] = asdict(settings)
+    # as read back (tuples become lists, other values strings)
     config = json.loads(json.dumps(config, default=str))
     manifest = json.loads(json.dumps(task.manifest()))
     if resume:
