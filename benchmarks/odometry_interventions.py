@@ -46,14 +46,15 @@ from salientvo.data.transform import ResizeCrop
 from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import absolute_trajectory_error
+from salientvo.nn.correlation import ZERO_BORDER
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
-from salientvo.vo.odometry import VisualOdometry
+from salientvo.vo.odometry import INITIAL_INV_DEPTH_MAX, VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowRequest, NetworkPredictor
 
 TRUE_INIT_STEP_PARALLAX_PX = 2.0
-#: the mean of the odometry's random initial inverse depths (uniform in (0, 1])
-MEAN_INITIAL_INV_DEPTH = 0.5
+#: the mean of the odometry's random initial inverse depths (uniform in (0, max])
+MEAN_INITIAL_INV_DEPTH = INITIAL_INV_DEPTH_MAX / 2
 FEATURE_GATE_SOFTNESS = 0.05
 VALUED_KINDS = ("delta-gain", "feature-gate")
 KINDS = ("none", "true-init", "true-rotation", "true-direction", *VALUED_KINDS)
@@ -81,18 +82,14 @@ def feature_agreement(
     """(E,) cosine similarity of each edge's patch features with the target frame's
     matching features at the patch's corrected position (bilinear)."""
     ids = request.frame_ids
-    M = request.patches_per_frame
-    patches = torch.stack(
-        [
-            predictor.frames[ids[s]].patches[k]
-            for s, k in zip(request.source.tolist(), (request.patch % M).tolist(), strict=True)
-        ]
-    ).float()  # (E, C, P, P)
+    # request.patch is the source position · M + local index, as in NetworkPredictor.predict
+    patches = torch.cat([predictor.frames[i].patches for i in ids])[request.patch].float()
     coords = request.coords.float() + delta[:, None, None, :]  # (E, P, P, 2)
     score = torch.zeros(request.source.shape[0])
     for t in torch.unique(request.target).tolist():
         sel = request.target == t
-        level = predictor.frames[ids[t]].pyramid[0][1:-1, 1:-1]  # (H, W, C) without border
+        b = ZERO_BORDER
+        level = predictor.frames[ids[t]].pyramid[0][b:-b, b:-b]  # (H, W, C)
         fmap = level.permute(2, 0, 1)[None].float()
         H, W = level.shape[:2]
         c = coords[sel]
