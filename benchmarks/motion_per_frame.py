@@ -20,7 +20,7 @@ import numpy as np
 from salientvo.data.sequence import ImageSequence
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.eval.datasets import Dataset, find_sequences
-from salientvo.nn.config import FEATURE_STRIDE
+from salientvo.nn.grid import FEATURE_STRIDE
 
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "sequences"
 SHARED_SEQUENCES = (

@@ -9,7 +9,8 @@ from salientvo.data.synthetic.scene import SceneFamily
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction, true_reprojection
-from salientvo.vo.predictor import FlowPrediction, FlowRequest, feature_to_image, image_to_feature
+from salientvo.nn.grid import feature_to_image, image_to_feature
+from salientvo.vo.predictor import FlowPrediction, FlowRequest
 
 PATCHES = 24
 RADIUS = 1

@@ -8,18 +8,10 @@ import pytest
 import torch
 
 from salientvo.geometry.lie import SE3
-from salientvo.train.config import (
-    MICRO_RECIPE,
-    SMALL_PRIOR_RECIPE,
-    PerturbedStart,
-)
-from salientvo.train.unroll import (
-    MEAN_INITIAL_INV_DEPTH,
-    new_frame_pose,
-    perturbed_start,
-    start_added_frame,
-)
+from salientvo.train.config import MICRO_RECIPE, PerturbedStart
+from salientvo.train.unroll import MEAN_INITIAL_INV_DEPTH, perturbed_start, start_added_frame
 from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.graph import PatchGraph
 from salientvo.vo.odometry import VisualOdometry
 
 FIRST = SE3.exp(torch.tensor([0.2, -0.4, 1.0, 0.1, 0.0, -0.2], dtype=torch.float64))
@@ -27,34 +19,44 @@ MOTION = SE3.exp(torch.tensor([0.3, -0.1, 0.8, 0.05, -0.2, 0.1], dtype=torch.flo
 SECOND = FIRST.compose(MOTION)
 
 
-def _poses() -> SE3:
-    return SE3(torch.stack([SE3.identity(dtype=torch.float64).data, FIRST.data, SECOND.data]))
+def _graph(poses: torch.Tensor) -> PatchGraph:
+    """A graph of these (n, 7) poses at timestamps 0, 1, …, one patch per frame."""
+    graph = PatchGraph(hidden_dim=0, dtype=poses.dtype)
+    for i, pose in enumerate(poses):
+        graph.add_frame(i, float(i), pose, torch.ones(4), torch.zeros(1, 2), torch.ones(1))
+    return graph
+
+
+def _poses() -> torch.Tensor:
+    return torch.stack([SE3.identity(dtype=torch.float64).data, FIRST.data, SECOND.data])
+
+
+UNUSED = torch.full((7,), float("nan"), dtype=torch.float64)
 
 
 def test_without_damping_factors_the_new_frame_starts_at_the_previous_pose():
     assert MICRO_RECIPE.pose.translation_damping == MICRO_RECIPE.pose.rotation_damping == 0
-    predicted = new_frame_pose(_poses(), MICRO_RECIPE.pose)
-    torch.testing.assert_close(predicted.data, SECOND.data, atol=1e-12, rtol=0)
+    predicted = start_added_frame(_graph(_poses()), UNUSED, MICRO_RECIPE.pose)
+    torch.testing.assert_close(predicted, SECOND.data, atol=1e-12, rtol=0)
 
 
 def test_undamped_prior_repeats_the_last_motion():
     config = replace(MICRO_RECIPE.pose, translation_damping=1.0, rotation_damping=1.0)
-    predicted = new_frame_pose(_poses(), config)
-    torch.testing.assert_close(predicted.data, SECOND.compose(MOTION).data, atol=1e-9, rtol=0)
+    predicted = start_added_frame(_graph(_poses()), UNUSED, config)
+    torch.testing.assert_close(predicted, SECOND.compose(MOTION).data, atol=1e-9, rtol=0)
 
 
-def test_small_prior_recipe_predicts_as_the_cpu_odometry_does():
-    config = SMALL_PRIOR_RECIPE.pose
-    assert (config.translation_damping, config.rotation_damping) == (
-        CPU_PRESET.translation_damping,
-        CPU_PRESET.rotation_damping,
+def test_damped_prior_predicts_as_the_cpu_odometry_does():
+    config = replace(
+        MICRO_RECIPE.pose,
+        translation_damping=CPU_PRESET.translation_damping,
+        rotation_damping=CPU_PRESET.rotation_damping,
     )
     vo = VisualOdometry(predictor=None, config=CPU_PRESET)  # the motion model needs no network
-    vo.graph.poses.extend([FIRST.data, SECOND.data])
-    vo.graph.timestamps.extend([0.0, 0.1])
-    vo.graph.frame_ids.extend([0, 1])
-    expected = vo._predicted_pose(0.2)
-    torch.testing.assert_close(new_frame_pose(_poses(), config).data, expected, atol=1e-9, rtol=0)
+    vo.graph = _graph(_poses()[1:].to(torch.float32))
+    expected = vo.predicted_pose(2, 2.0)
+    predicted = start_added_frame(_graph(_poses()[1:]), UNUSED, config)
+    torch.testing.assert_close(predicted.float(), expected, atol=1e-6, rtol=0)
 
 
 FX_FEATURE = 40.0
@@ -153,24 +155,23 @@ def _disturbed_clip_start() -> torch.Tensor:
 def test_an_added_frame_keeps_its_disturbed_start():
     poses = _disturbed_clip_start()
     config = replace(MICRO_RECIPE.pose, start=PerturbedStart())
-    torch.testing.assert_close(start_added_frame(poses, 3, config), poses, atol=0, rtol=0)
+    started = start_added_frame(_graph(poses[:3]), poses[3], config)
+    torch.testing.assert_close(started, poses[3], atol=0, rtol=0)
 
 
 def test_a_tracked_added_frame_starts_at_the_motion_model_prediction():
     poses = _disturbed_clip_start()
     start = PerturbedStart(added_frames_from_motion_model=True)
-    config = replace(SMALL_PRIOR_RECIPE.pose, start=start)  # the CPU preset's damping
-    started = start_added_frame(poses, 3, config)
-    expected = new_frame_pose(SE3(poses[:3]), config).data
-    torch.testing.assert_close(started[3], expected, atol=0, rtol=0)
-    # Only frame 3 moves, and the caller's tensor is left alone.
-    torch.testing.assert_close(started[[0, 1, 2, 4]], poses[[0, 1, 2, 4]], atol=0, rtol=0)
-    assert not torch.equal(started[3], poses[3])
+    config = replace(MICRO_RECIPE.pose, start=start, translation_damping=0.9, rotation_damping=0.5)
+    started = start_added_frame(_graph(poses[:3]), poses[3], config)
+    expected = SE3(poses[2]).retract(
+        torch.tensor([0.9] * 3 + [0.5] * 3, dtype=poses.dtype)
+        * SE3(poses[1]).inv().compose(SE3(poses[2])).log()
+    )
+    torch.testing.assert_close(started, expected.data, atol=1e-12, rtol=0)
+    assert not torch.equal(started, poses[3])
 
 
 def test_from_the_identity_an_added_frame_starts_at_the_motion_model_prediction():
-    poses = SE3.identity(4, dtype=torch.float64).data
-    poses[1] = FIRST.data
-    poses[2] = SECOND.data
-    started = start_added_frame(poses, 3, MICRO_RECIPE.pose)  # no damping: the last pose
-    torch.testing.assert_close(started[3], SECOND.data, atol=1e-12, rtol=0)
+    started = start_added_frame(_graph(_poses()), UNUSED, MICRO_RECIPE.pose)  # the last pose
+    torch.testing.assert_close(started, SECOND.data, atol=1e-12, rtol=0)

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 from salientvo.data.sequence import ImageSequence
-from salientvo.vo.predictor import FlowPrediction, FlowRequest, feature_to_image, image_to_feature
+from salientvo.nn.grid import feature_to_image, image_to_feature
+from salientvo.vo.predictor import FlowPrediction, FlowRequest
 
 #: relative inverse-depth disagreement that marks a depth edge or an occlusion
 DEPTH_TOLERANCE = 0.02

@@ -15,7 +15,7 @@ def _predict(config: VOConfig, T_world_cam: list[SE3], timestamps: list[float], 
     vo.graph.poses.extend(T.data.to(torch.float32) for T in T_world_cam)
     vo.graph.timestamps.extend(timestamps)
     vo.graph.frame_ids.extend(range(len(timestamps)))
-    return SE3(vo._predicted_pose(t))
+    return SE3(vo.predicted_pose(len(timestamps), t))
 
 
 def _pose(translation, axis_angle) -> SE3:

@@ -25,7 +25,7 @@ from salientvo.data.tartanair import read_tartanair
 from salientvo.geometry.align import AlignmentError
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory
-from salientvo.nn.config import FEATURE_STRIDE
+from salientvo.nn.grid import FEATURE_STRIDE
 from salientvo.nn.network import WeightsError
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import PRESET_NETWORKS, RANDOM_WEIGHTS_WARNING, build_odometry

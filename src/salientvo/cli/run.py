@@ -146,7 +146,7 @@ def main(args: argparse.Namespace) -> int:
     if args.save_ply is not None:
         from salientvo.viz.plots import write_ply
 
-        points, colours = vo.points()
-        ply = write_ply(args.save_ply, points.numpy(), colours.numpy())
-        print(f"point cloud: {ply} ({len(points)} points)")
+        cloud = vo.points()
+        ply = write_ply(args.save_ply, cloud.points.numpy(), cloud.colours.numpy())
+        print(f"point cloud: {ply} ({len(cloud.points)} points)")
     return 0

@@ -25,13 +25,8 @@ import torch
 from salientvo.data.sequence import ImageSequence
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.reprojection import Edges, reproject_patches
-from salientvo.nn.config import FEATURE_STRIDE
-from salientvo.vo.predictor import (
-    FlowPredictor,
-    FlowRequest,
-    feature_intrinsics,
-    feature_to_image,
-)
+from salientvo.nn.grid import FEATURE_STRIDE, feature_intrinsics, feature_to_image
+from salientvo.vo.predictor import FlowPredictor, FlowRequest
 
 #: a patch whose rendered depth in frame b differs from its reprojected depth by more than
 #: this fraction is occluded there (or on a depth edge) and is left out

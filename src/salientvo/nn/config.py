@@ -53,5 +53,3 @@ class NetworkConfig:
 PAPER_NETWORK = NetworkConfig()
 #: a narrower network for real-time use on a CPU (features, context and encoders)
 CPU_NETWORK = replace(PAPER_NETWORK, feature_dim=64, context_dim=128, encoder_width=16)
-#: the stride of the feature maps with respect to the image
-FEATURE_STRIDE = 4

@@ -17,6 +17,7 @@ from torch import nn
 
 from salientvo.nn.config import NetworkConfig
 from salientvo.nn.encoder import context_encoder, matching_encoder, normalise_images
+from salientvo.nn.grid import check_image_size
 from salientvo.nn.update import UpdateOperator
 
 METADATA_KEY = "salientvo.network"
@@ -43,13 +44,10 @@ class SalientVONet(nn.Module):
         self.update = UpdateOperator(config)
 
     def encode(self, images: torch.Tensor) -> EncodedFrames:
-        """Images (N, 3, H, W), uint8 or float in [0, 255], H and W multiples of 4."""
+        """Images (N, 3, H, W), uint8 or float in [0, 255], H and W multiples of the stride."""
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images must have shape (N, 3, H, W), got {tuple(images.shape)}")
-        if images.shape[2] % 4 or images.shape[3] % 4:
-            raise ValueError(
-                f"image height and width must be multiples of 4, got {tuple(images.shape[2:])}"
-            )
+        check_image_size(images.shape[2], images.shape[3])
         x = normalise_images(images)
         return EncodedFrames(matching=self.fnet(x), context=self.inet(x))
 

@@ -27,11 +27,11 @@ from salientvo.data.homography import HomographySample, apply_homography
 from salientvo.geometry.reprojection import patch_offsets
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.encoder import normalise_images
+from salientvo.nn.grid import feature_to_image, image_to_feature
 from salientvo.nn.network import SalientVONet
 from salientvo.train.config import HomographyStageConfig
 from salientvo.train.losses import MIN_CONFIDENCE, feature_loss, flow_nll, masked_mean
 from salientvo.train.unroll import edges_between, select_patches
-from salientvo.vo.predictor import feature_to_image, image_to_feature
 
 PIXEL_MAX = 255.0
 

@@ -23,21 +23,29 @@ disturbed by random noise, and a frame the unroll adds keeps its disturbed start
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import torch
 
 from salientvo.geometry.lie import SE3
-from salientvo.geometry.reprojection import Edges, reproject_patches
-from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
-from salientvo.nn.network import SalientVONet
+from salientvo.nn.correlation import feature_pyramid, patch_features
+from salientvo.nn.grid import feature_intrinsics
+from salientvo.nn.network import EncodedFrames, SalientVONet
 from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
-from salientvo.optim.ba import bundle_adjust
 from salientvo.train.clips import TrainingClip
 from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.losses import MIN_STEP_LENGTH, ScaleMode, mean_step, pose_loss
-from salientvo.vo.motion import predict_pose
-from salientvo.vo.predictor import feature_intrinsics
+from salientvo.vo.graph import NewEdges, PatchGraph
+from salientvo.vo.motion import DampedVelocityPrior
+from salientvo.vo.predictor import (
+    EdgeFeatures,
+    EdgePredictor,
+    FlowPrediction,
+    FlowRequest,
+    predict_edges,
+)
+from salientvo.vo.step import StepResult, update_step
 
 
 @dataclass(frozen=True)
@@ -93,27 +101,17 @@ def select_patches(
     return select_mixed(fmap.detach(), num_salient, num_random, generator, config)
 
 
-def new_frame_pose(T_world_cam: SE3, config: PoseStageConfig) -> SE3:
-    """The initial pose of a frame added after the N poses of ``T_world_cam`` (N >= 2): the
-    motion model's prediction from the last two (with 0 / 0 damping: the last pose)."""
-    return predict_pose(
-        SE3(T_world_cam.data[-2]),
-        SE3(T_world_cam.data[-1]),
-        config.translation_damping,
-        config.rotation_damping,
-    )
-
-
-def start_added_frame(poses: torch.Tensor, n: int, config: PoseStageConfig) -> torch.Tensor:
-    """The (N, 7) poses with frame n, which the unroll adds after frames 0 … n-1, at its
-    start: the motion model's prediction from the current estimate of those, or, from a
-    :class:`PerturbedStart` without ``added_frames_from_motion_model``, its disturbed start
-    (unchanged)."""
+def start_added_frame(
+    graph: PatchGraph, start_pose: torch.Tensor, config: PoseStageConfig
+) -> torch.Tensor:
+    """The (7,) start of a frame the unroll adds to ``graph``: the motion model's prediction
+    from the current estimate (the stage's damping factors; 0 / 0: the last pose), or, from
+    a :class:`PerturbedStart` without ``added_frames_from_motion_model``, its disturbed start
+    ``start_pose``."""
     if config.start is not None and not config.start.added_frames_from_motion_model:
-        return poses
-    poses = poses.clone()
-    poses[n] = new_frame_pose(SE3(poses[:n]), config).data
-    return poses
+        return start_pose
+    prior = DampedVelocityPrior(config.translation_damping, config.rotation_damping)
+    return prior(graph, len(graph), float(len(graph)))
 
 
 #: the initial inverse depths are uniform in (0, 1)
@@ -148,6 +146,87 @@ def perturbed_start(
     return scaled.compose(SE3.exp(noise.to(T.data.device)))
 
 
+class ClipPredictor:
+    """The network's edge predictor over a clip encoded up front, with its gradient: the
+    training counterpart of :class:`~salientvo.vo.predictor.NetworkPredictor` (frame ids
+    are clip frame indices)."""
+
+    def __init__(self, model: SalientVONet, encoded: EncodedFrames, centres: torch.Tensor):
+        net = model.config
+        self.model = model
+        self.hidden_dim = net.context_dim
+        self.patch_radius = net.patch_radius
+        fmap, cmap = encoded.matching, encoded.context
+        N, M = centres.shape[:2]
+        frame_of_patch = torch.arange(N, device=fmap.device).repeat_interleave(M)
+        flat = centres.reshape(N * M, 2)
+        patches = patch_features(fmap, frame_of_patch, flat, net.patch_radius)
+        context = patch_features(cmap, frame_of_patch, flat, 0)[:, :, 0, 0]
+        pyramid = feature_pyramid(fmap, net.corr_levels)
+        self.features = EdgeFeatures(pyramid=pyramid, patches=patches, context=context)
+
+    def predict(self, request: FlowRequest) -> FlowPrediction:
+        if request.frame_ids != tuple(range(len(request.frame_ids))):
+            raise ValueError("the clip's graph holds its first frames, in order")
+        return predict_edges(self.model, self.features, request)
+
+
+@dataclass(frozen=True)
+class UnrollStart:
+    """Where the unroll's graph starts: every clip frame's (N, 7) pose (the graph's first
+    frames start there; a frame added later starts there or at the motion model, see
+    :func:`start_added_frame`) and (N·M,) inverse depths (the later frames' are seeded)."""
+
+    T_world_cam: torch.Tensor
+    inv_depth: torch.Tensor
+
+
+def unroll_graph(
+    predictor: EdgePredictor,
+    centres: torch.Tensor,
+    intrinsics: torch.Tensor,
+    start: UnrollStart,
+    config: PoseStageConfig,
+    image_size: tuple[int, int],
+) -> Iterator[StepResult]:
+    """The odometry's updates over a clip of N frames with (N, M, 2) patch centres and
+    feature-grid intrinsics (4,): the first ``init_frames`` frames, then one more frame
+    per update from update ``init_frames`` on; yields each update's result."""
+    N, M = centres.shape[:2]
+    device = centres.device
+    graph = PatchGraph(predictor.hidden_dim, device=device)
+    n = config.init_frames
+    for i in range(n):
+        graph.add_frame(
+            i,
+            float(i),
+            start.T_world_cam[i],
+            intrinsics,
+            centres[i],
+            start.inv_depth[i * M : (i + 1) * M],
+        )
+    first = torch.arange(n, device=device)
+    graph.add_edges(_as_new_edges(edges_between(first, first, M, device), M))
+    for step in range(config.updates):
+        if step >= config.init_frames and n < N:
+            pose = start_added_frame(graph, start.T_world_cam[n], config)
+            previous = torch.cat(graph.inv_depth[n - 2 : n])
+            depth = torch.full((M,), float(previous.median()), device=device)
+            graph.add_frame(n, float(n), pose, intrinsics, centres[n], depth)
+            old = torch.arange(n, device=device)
+            new = torch.tensor([n], device=device)
+            graph.add_edges(_as_new_edges(edges_between(old, new, M, device), M))
+            everything = torch.arange(n + 1, device=device)
+            graph.add_edges(_as_new_edges(edges_between(new, everything, M, device), M))
+            n += 1
+        yield update_step(graph, predictor, config.ba, image_size=image_size)
+
+
+def _as_new_edges(edges: tuple[torch.Tensor, torch.Tensor, torch.Tensor], M: int) -> NewEdges:
+    source, target, patch = edges
+    return NewEdges(source, target, patch - source * M)
+
+
 def pose_unroll_loss(
     model: SalientVONet,
     clip: TrainingClip,
@@ -160,73 +239,31 @@ def pose_unroll_loss(
     images = clip.images.to(device)
     N = images.shape[0]
     encoded = model.encode(images)
-    fmap, cmap = encoded.matching, encoded.context
     centres = select_patches(
-        fmap, config.num_salient, config.num_random, config.nms_radius, net.patch_radius, generator
+        encoded.matching,
+        config.num_salient,
+        config.num_random,
+        config.nms_radius,
+        net.patch_radius,
+        generator,
     ).coords
     M = centres.shape[1]
-    frame_of_patch = torch.arange(N, device=device).repeat_interleave(M)
-    flat_centres = centres.reshape(N * M, 2)
-    patches = patch_features(fmap, frame_of_patch, flat_centres, net.patch_radius)
-    context = patch_features(cmap, frame_of_patch, flat_centres, 0)[:, :, 0, 0]
-    pyramid = feature_pyramid(fmap, net.corr_levels)
+    predictor = ClipPredictor(model, encoded, centres)
     K = feature_intrinsics(clip.intrinsics.to(device))
-    feature_size = (fmap.shape[2], fmap.shape[3])
+    image_size = (encoded.matching.shape[2], encoded.matching.shape[3])
     T_true = SE3(clip.T_world_cam.data.to(device))
-
     if config.start is None:
         poses = SE3.identity(N, device=device).data
     else:
-        start = perturbed_start(T_true, float(K[0]), config.start, generator)
-        poses = start.data.to(device=device, dtype=torch.float32)
+        disturbed = perturbed_start(T_true, float(K[0]), config.start, generator)
+        poses = disturbed.data.to(device=device, dtype=torch.float32)
     inv_depth = torch.rand(N * M, generator=generator).to(device)
-    n = config.init_frames
-    first = torch.arange(n, device=device)
-    source, target, patch = edges_between(first, first, M, device)
-    hidden = torch.zeros(source.shape[0], net.context_dim, device=device)
-    P = net.patch_size
+    start = UnrollStart(T_world_cam=poses, inv_depth=inv_depth)
     losses = []
     last = None
-    for step in range(config.updates):
-        poses, inv_depth = poses.detach(), inv_depth.detach()
-        if step >= config.init_frames and n < N:
-            poses = start_added_frame(poses, n, config)
-            previous = inv_depth[(n - 2) * M : n * M]
-            inv_depth = inv_depth.clone()
-            inv_depth[n * M : (n + 1) * M] = previous.median()
-            old = torch.arange(n, device=device)
-            new = torch.tensor([n], device=device)
-            s1, t1, p1 = edges_between(old, new, M, device)
-            s2, t2, p2 = edges_between(new, torch.arange(n + 1, device=device), M, device)
-            source = torch.cat([source, s1, s2])
-            target = torch.cat([target, t1, t2])
-            patch = torch.cat([patch, p1, p2])
-            added = s1.shape[0] + s2.shape[0]
-            hidden = torch.cat([hidden, hidden.new_zeros(added, net.context_dim)])
-            n += 1
-        edges = Edges(source, target, patch)
-        T = SE3(poses[:n])
-        centres_n, depth_n = flat_centres[: n * M], inv_depth[: n * M]
-        coords = reproject_patches(T, K, centres_n, depth_n, edges, radius=net.patch_radius)
-        coords = coords.coords.reshape(-1, P, P, 2).detach()
-        corr = correlate(pyramid, net.corr_levels, patches, patch, target, coords, net.corr_radius)
-        out = model.update(hidden, context[patch], corr, source, target, patch)
-        hidden = out.hidden
-        targets = coords[:, P // 2, P // 2] + out.delta
-        result = bundle_adjust(
-            T,
-            depth_n,
-            centres_n,
-            K,
-            edges,
-            targets,
-            out.weight,
-            image_size=feature_size,
-            config=config.ba,
-        )
-        poses = torch.cat([result.T_world_cam.data, poses[n:]])
-        inv_depth = torch.cat([result.inv_depth, inv_depth[n * M :]])
+    for step, result in enumerate(unroll_graph(predictor, centres, K, start, config, image_size)):
         if step >= config.loss_from_update:
+            n = result.T_world_cam.shape[0]
             last = pose_loss(result.T_world_cam, T_true[:n], scale_mode, config.max_scale)
             losses.append(last.loss)
     if last is None:
@@ -236,5 +273,5 @@ def pose_unroll_loss(
         translation=float(last.translation),
         rotation_deg=float(last.rotation_deg),
         scale=last.scale,
-        edges=int(source.shape[0]),
+        edges=int(result.coords.shape[0]),
     )

@@ -8,7 +8,13 @@ with its translation and rotation parts damped separately. Damping 0/0 keeps the
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Protocol
+
+import torch
+
 from salientvo.geometry.lie import SE3
+from salientvo.vo.graph import PatchGraph
 
 #: twist layout of :meth:`SE3.log`: translation part first, then rotation
 TRANSLATION_DOF = 3
@@ -37,3 +43,52 @@ def predict_pose(
         [translation_damping] * TRANSLATION_DOF + [rotation_damping] * ROTATION_DOF
     )
     return T_world_last.retract(damping * xi)
+
+
+def predict_next_pose(
+    poses: list[torch.Tensor],
+    timestamps: list[float],
+    timestamp: float,
+    translation_damping: float,
+    rotation_damping: float,
+) -> torch.Tensor:
+    """The (7,) pose of a new frame at ``timestamp`` after frames with these (7,) poses and
+    timestamps (at least one): the last pose after one frame, else the damped constant
+    velocity of the last two, scaled for an uneven frame rate."""
+    if not poses:
+        raise ValueError("the motion model needs at least one pose")
+    if len(poses) == 1:
+        return poses[-1].clone()
+    dt_prev = timestamps[-1] - timestamps[-2]
+    factor = (timestamp - timestamps[-1]) / dt_prev if dt_prev > 0 else 1.0
+    predicted = predict_pose(
+        SE3(poses[-2]), SE3(poses[-1]), translation_damping, rotation_damping, factor
+    )
+    return predicted.data
+
+
+class PosePrior(Protocol):
+    """Where a new frame starts: its (7,) pose from the graph before it is added (with at
+    least one frame). The odometry's extension point for other motion models."""
+
+    def __call__(self, graph: PatchGraph, frame_id: int, timestamp: float) -> torch.Tensor: ...
+
+
+@dataclass(frozen=True)
+class DampedVelocityPrior:
+    """:func:`predict_next_pose` over the graph's frames."""
+
+    translation_damping: float
+    rotation_damping: float
+
+    def __post_init__(self) -> None:
+        check_damping(self.translation_damping, self.rotation_damping)
+
+    def __call__(self, graph: PatchGraph, frame_id: int, timestamp: float) -> torch.Tensor:
+        return predict_next_pose(
+            graph.poses,
+            graph.timestamps,
+            timestamp,
+            self.translation_damping,
+            self.rotation_damping,
+        )

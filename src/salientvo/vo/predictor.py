@@ -3,11 +3,10 @@
 The odometry owns the geometry (poses, patch depths, the graph, the bundle adjustment);
 a predictor owns the appearance: it picks each frame's patch centres and, for the edges
 of the graph at their current reprojections, predicts the flow correction δ and the
-confidence Σ. The network predictor below is the paper's; tests use a flow oracle built
-from ground truth, which exercises everything else unchanged.
-
-Coordinates are at the 1/4 feature resolution: feature pixel x covers image pixels
-4x … 4x + 3, so image pixel u is feature coordinate (u − 1.5) / 4.
+confidence Σ. The network predictor below is the paper's; the training unroll has its own
+(:class:`salientvo.train.unroll.ClipPredictor`, the features of a whole clip with their
+gradient), and both compute their edges with :func:`predict_edges`. Coordinates are on the
+feature grid (:mod:`salientvo.nn.grid`).
 """
 
 from __future__ import annotations
@@ -19,31 +18,10 @@ from typing import Protocol
 
 import torch
 
-from salientvo.nn.config import FEATURE_STRIDE
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.precision import Precision, check_precision, network_precision
 from salientvo.nn.salient import SalientConfig, select_random, select_salient
-
-#: image pixel u ↔ feature coordinate (u − IMAGE_TO_FEATURE_OFFSET) / FEATURE_STRIDE
-IMAGE_TO_FEATURE_OFFSET = (FEATURE_STRIDE - 1) / 2.0
-
-
-def image_to_feature(uv: torch.Tensor) -> torch.Tensor:
-    return (uv - IMAGE_TO_FEATURE_OFFSET) / FEATURE_STRIDE
-
-
-def feature_to_image(xy: torch.Tensor) -> torch.Tensor:
-    return xy * FEATURE_STRIDE + IMAGE_TO_FEATURE_OFFSET
-
-
-def feature_intrinsics(intrinsics: torch.Tensor) -> torch.Tensor:
-    """Image intrinsics (..., 4) → intrinsics of the 1/4-resolution feature grid."""
-    fx, fy, cx, cy = intrinsics.unbind(-1)
-    s = FEATURE_STRIDE
-    return torch.stack(
-        [fx / s, fy / s, (cx - IMAGE_TO_FEATURE_OFFSET) / s, (cy - IMAGE_TO_FEATURE_OFFSET) / s], -1
-    )
 
 
 @dataclass(frozen=True)
@@ -64,11 +42,19 @@ class FlowPrediction:
     hidden: torch.Tensor  # (E, D)
 
 
-class FlowPredictor(Protocol):
+class EdgePredictor(Protocol):
+    """What one update step needs: δ and Σ for the edges of a graph."""
+
     #: width of the per-edge hidden state (0 for stateless predictors)
     hidden_dim: int
     #: patches are (2·patch_radius + 1)² feature pixels
     patch_radius: int
+
+    def predict(self, request: FlowRequest) -> FlowPrediction: ...
+
+
+class FlowPredictor(EdgePredictor, Protocol):
+    """What the online odometry needs: an edge predictor that also takes frames one by one."""
 
     def add_frame(
         self, frame_id: int, image: torch.Tensor, generator: torch.Generator
@@ -80,7 +66,48 @@ class FlowPredictor(Protocol):
         """Forget a frame that left the graph."""
         ...
 
-    def predict(self, request: FlowRequest) -> FlowPrediction: ...
+
+@dataclass(frozen=True)
+class EdgeFeatures:
+    """The features the edges of a request read, stacked over its graph positions."""
+
+    pyramid: list[torch.Tensor]  # per level (n, H_l, W_l, C) channels-last
+    patches: torch.Tensor  # (n·M, C, P, P)
+    context: torch.Tensor  # (n·M, D)
+
+
+def predict_edges(
+    network: SalientVONet,
+    features: EdgeFeatures,
+    request: FlowRequest,
+    stage_seconds: dict[str, float] | None = None,
+) -> FlowPrediction:
+    """Correlate every edge at its reprojection and run the update operator (adding the
+    wall-clock seconds of both to ``stage_seconds``, where given)."""
+    config = network.config
+    tic = time.perf_counter()
+    corr = correlate(
+        features.pyramid,
+        config.corr_levels,
+        features.patches,
+        request.patch,
+        request.target,
+        request.coords,
+        config.corr_radius,
+    )
+    toc = time.perf_counter()
+    out = network.update(
+        request.hidden,
+        features.context[request.patch],
+        corr,
+        request.source,
+        request.target,
+        request.patch,
+    )
+    if stage_seconds is not None:
+        stage_seconds["correlation"] += toc - tic
+        stage_seconds["update operator"] += time.perf_counter() - toc
+    return FlowPrediction(delta=out.delta, weight=out.weight, hidden=out.hidden)
 
 
 @dataclass
@@ -162,34 +189,16 @@ class NetworkPredictor:
                 request.hidden.to(device),
             )
         frames = [self.frames[i] for i in request.frame_ids]
-        pyramid = [
-            torch.stack([f.pyramid[level] for f in frames])
-            for level in range(len(self.config.corr_levels))
-        ]
-        patches = torch.cat([f.patches for f in frames])
-        context = torch.cat([f.context for f in frames])
-        tic = time.perf_counter()
+        features = EdgeFeatures(
+            pyramid=[
+                torch.stack([f.pyramid[level] for f in frames])
+                for level in range(len(self.config.corr_levels))
+            ],
+            patches=torch.cat([f.patches for f in frames]),
+            context=torch.cat([f.context for f in frames]),
+        )
         with network_precision(self.precision, device):
-            corr = correlate(
-                pyramid,
-                self.config.corr_levels,
-                patches,
-                request.patch,
-                request.target,
-                request.coords,
-                self.config.corr_radius,
-            )
-            toc = time.perf_counter()
-            out = self.network.update(
-                request.hidden,
-                context[request.patch],
-                corr,
-                request.source,
-                request.target,
-                request.patch,
-            )
-        self.stage_seconds["correlation"] += toc - tic
-        self.stage_seconds["update operator"] += time.perf_counter() - toc
+            out = predict_edges(self.network, features, request, self.stage_seconds)
         return FlowPrediction(
             delta=out.delta.float().cpu(),
             weight=out.weight.float().cpu(),
