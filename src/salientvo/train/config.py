@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, replace
 from salientvo.data.homography import HomographyConfig
 from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.optim.ba import TRAINING_BA_CONFIG, BAConfig
-from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.config import CPU_PRESET, PAPER_PRESET
 from salientvo.vo.motion import check_damping
 
 
@@ -224,6 +224,9 @@ class PoseStageConfig:
     num_salient: int = 0
     num_random: int = 80
     nms_radius: int = 4
+    #: a patch is linked to the frames within this many frames of its own, as in the
+    #: odometry (:attr:`salientvo.vo.config.VOConfig.patch_lifetime`)
+    patch_lifetime: int = PAPER_PRESET.patch_lifetime
     ba: BAConfig = TRAINING_BA_CONFIG
     scale_switch: ScaleSwitchConfig = field(default_factory=ScaleSwitchConfig)
     #: the estimate's scale factor is clamped to this; it only guards against an estimate
@@ -250,6 +253,8 @@ class PoseStageConfig:
         check_damping(self.translation_damping, self.rotation_damping)
         if self.num_salient + self.num_random < 1:
             raise ValueError("a clip needs patches")
+        if self.patch_lifetime < 1:
+            raise ValueError("patch_lifetime must be positive")
 
 
 @dataclass(frozen=True)
@@ -317,6 +322,7 @@ def _small() -> Recipe:
         loss_from_update=0,
         num_random=32,
         nms_radius=1,
+        patch_lifetime=CPU_PRESET.patch_lifetime,
         scale_switch=ScaleSwitchConfig(window=150, min_relative_decrease=0.05, max_fraction=0.5),
         validate_every=200,
         validation_frames=40,

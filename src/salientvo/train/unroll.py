@@ -36,7 +36,7 @@ from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
 from salientvo.train.clips import TrainingClip
 from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.losses import MIN_STEP_LENGTH, ScaleMode, mean_step, pose_loss
-from salientvo.vo.graph import NewEdges, PatchGraph
+from salientvo.vo.graph import PatchGraph, new_frame_edges
 from salientvo.vo.motion import DampedVelocityPrior
 from salientvo.vo.predictor import (
     EdgeFeatures,
@@ -181,50 +181,52 @@ class UnrollStart:
     inv_depth: torch.Tensor
 
 
-def unroll_graph(
-    predictor: EdgePredictor,
-    centres: torch.Tensor,
-    intrinsics: torch.Tensor,
-    start: UnrollStart,
-    config: PoseStageConfig,
-    image_size: tuple[int, int],
-) -> Iterator[StepResult]:
-    """The odometry's updates over a clip of N frames with (N, M, 2) patch centres and
-    feature-grid intrinsics (4,): the first ``init_frames`` frames, then one more frame
-    per update from update ``init_frames`` on; yields each update's result."""
-    N, M = centres.shape[:2]
-    device = centres.device
-    graph = PatchGraph(predictor.hidden_dim, device=device)
-    n = config.init_frames
-    for i in range(n):
-        graph.add_frame(
-            i,
-            float(i),
-            start.T_world_cam[i],
-            intrinsics,
-            centres[i],
-            start.inv_depth[i * M : (i + 1) * M],
-        )
-    first = torch.arange(n, device=device)
-    graph.add_edges(_as_new_edges(edges_between(first, first, M, device), M))
-    for step in range(config.updates):
-        if step >= config.init_frames and n < N:
-            pose = start_added_frame(graph, start.T_world_cam[n], config)
-            previous = torch.cat(graph.inv_depth[n - 2 : n])
-            depth = torch.full((M,), float(previous.median()), device=device)
-            graph.add_frame(n, float(n), pose, intrinsics, centres[n], depth)
-            old = torch.arange(n, device=device)
-            new = torch.tensor([n], device=device)
-            graph.add_edges(_as_new_edges(edges_between(old, new, M, device), M))
-            everything = torch.arange(n + 1, device=device)
-            graph.add_edges(_as_new_edges(edges_between(new, everything, M, device), M))
-            n += 1
-        yield update_step(graph, predictor, config.ba, image_size=image_size)
+class ClipUnroll:
+    """The odometry's graph over a clip of N frames with (N, M, 2) patch centres and
+    feature-grid intrinsics (4,), and its updates (:meth:`steps`): the first
+    ``init_frames`` frames, then one more frame per update from update ``init_frames`` on.
+    Frames join as in the odometry: edges by its rule
+    (:func:`~salientvo.vo.graph.new_frame_edges` with the stage's ``patch_lifetime``),
+    inverse depths from ``start`` for the first frames and seeded after."""
 
+    def __init__(
+        self,
+        predictor: EdgePredictor,
+        centres: torch.Tensor,
+        intrinsics: torch.Tensor,
+        start: UnrollStart,
+        config: PoseStageConfig,
+        image_size: tuple[int, int],
+    ) -> None:
+        self.predictor = predictor
+        self.centres = centres
+        self.intrinsics = intrinsics
+        self.start = start
+        self.config = config
+        self.image_size = image_size
+        self.graph = PatchGraph(predictor.hidden_dim, device=centres.device)
+        M = centres.shape[1]
+        for i in range(config.init_frames):
+            self._add_frame(start.T_world_cam[i], start.inv_depth[i * M : (i + 1) * M])
 
-def _as_new_edges(edges: tuple[torch.Tensor, torch.Tensor, torch.Tensor], M: int) -> NewEdges:
-    source, target, patch = edges
-    return NewEdges(source, target, patch - source * M)
+    def _add_frame(self, pose: torch.Tensor, inv_depth: torch.Tensor) -> None:
+        g = self.graph
+        n = len(g)
+        g.add_frame(n, float(n), pose, self.intrinsics, self.centres[n], inv_depth)
+        g.add_edges(new_frame_edges(len(g), g.patches_per_frame, self.config.patch_lifetime))
+
+    def steps(self) -> Iterator[StepResult]:
+        """Run the updates, yielding each one's result."""
+        N, M = self.centres.shape[:2]
+        g = self.graph
+        for step in range(self.config.updates):
+            n = len(g)
+            if step >= self.config.init_frames and n < N:
+                pose = start_added_frame(g, self.start.T_world_cam[n], self.config)
+                previous = torch.cat(g.inv_depth[n - 2 : n])
+                depth = torch.full((M,), float(previous.median()), device=self.centres.device)
+                self._add_frame(pose, depth)
+            yield update_step(g, self.predictor, self.config.ba, image_size=self.image_size)
 
 
 def pose_unroll_loss(
@@ -261,7 +263,8 @@ def pose_unroll_loss(
     start = UnrollStart(T_world_cam=poses, inv_depth=inv_depth)
     losses = []
     last = None
-    for step, result in enumerate(unroll_graph(predictor, centres, K, start, config, image_size)):
+    unroll = ClipUnroll(predictor, centres, K, start, config, image_size)
+    for step, result in enumerate(unroll.steps()):
         if step >= config.loss_from_update:
             n = result.T_world_cam.shape[0]
             last = pose_loss(result.T_world_cam, T_true[:n], scale_mode, config.max_scale)
