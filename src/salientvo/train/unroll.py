@@ -36,7 +36,7 @@ from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
 from salientvo.train.clips import TrainingClip
 from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.losses import MIN_STEP_LENGTH, ScaleMode, mean_step, pose_loss
-from salientvo.vo.graph import PatchGraph, new_frame_edges
+from salientvo.vo.graph import PatchGraph, new_frame_edges, seeded_inv_depth
 from salientvo.vo.motion import DampedVelocityPrior
 from salientvo.vo.predictor import (
     EdgeFeatures,
@@ -223,9 +223,7 @@ class ClipUnroll:
             n = len(g)
             if step >= self.config.init_frames and n < N:
                 pose = start_added_frame(g, self.start.T_world_cam[n], self.config)
-                previous = torch.cat(g.inv_depth[n - 2 : n])
-                depth = torch.full((M,), float(previous.median()), device=self.centres.device)
-                self._add_frame(pose, depth)
+                self._add_frame(pose, seeded_inv_depth(g, M))
             yield update_step(g, self.predictor, self.config.ba, image_size=self.image_size)
 
 

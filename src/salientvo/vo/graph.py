@@ -226,4 +226,4 @@ def seeded_inv_depth(graph: PatchGraph, count: int) -> torch.Tensor:
     """Inverse depths of a new frame's patches in an optimised graph: the median of the
     last ``DEPTH_SEED_FRAMES`` frames' patches."""
     recent = torch.cat(graph.inv_depth[-DEPTH_SEED_FRAMES:])
-    return torch.full((count,), float(recent.median()), dtype=graph.dtype)
+    return torch.full((count,), float(recent.median()), dtype=graph.dtype, device=graph.device)
