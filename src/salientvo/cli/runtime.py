@@ -18,7 +18,7 @@ import sys
 
 import torch
 
-from salientvo.train.loop import CUBLAS_WORKSPACE
+from salientvo.nn.determinism import CUBLAS_WORKSPACE
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3

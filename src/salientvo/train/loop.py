@@ -29,6 +29,7 @@ from typing import Any, Protocol
 
 import torch
 
+from salientvo.nn.determinism import CUBLAS_WORKSPACE
 from salientvo.nn.network import SalientVONet, load_weights, save_weights
 from salientvo.train.config import OptimConfig
 from salientvo.train.distributed import DistInfo, all_reduce_sum, barrier, reduce_gradients
@@ -37,8 +38,6 @@ CHECKPOINT_DIR = "checkpoint"
 METRICS_FILE = "metrics.csv"
 WEIGHTS_FILE = "weights.safetensors"
 STATE_FILE = "state.json"
-#: cuBLAS needs a fixed workspace for deterministic results on CUDA
-CUBLAS_WORKSPACE = ":4096:8"
 #: large primes mixing (seed, step, sample) into one generator seed
 _SEED_MIX = (1_000_003, 7_919)
 
