@@ -24,8 +24,10 @@ from pathlib import Path
 
 from tests.helpers import SEQUENCES
 
-from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
+from salientvo.eval.config import EvalConfig
 from salientvo.eval.datasets import Dataset, find_sequences
+from salientvo.eval.report import score_and_report
+from salientvo.eval.run import run_benchmark
 from salientvo.train.config import RECIPES
 from salientvo.train.loop import WEIGHTS_FILE
 from salientvo.train.stages import run_pose_stage, run_pretrain
@@ -78,7 +80,7 @@ def _train(variant: Variant, args, recipe) -> Path | None:
 
 def _ates(sequences, config: EvalConfig, out: Path) -> list[float | None]:
     run_benchmark(sequences, config, out)
-    return [score.ate_mean for score in score_results(out)]
+    return [score.ate_mean for score in score_and_report(out)]
 
 
 def _cell(ate: float | None) -> str:

@@ -17,8 +17,10 @@ from pathlib import Path
 
 from tests.helpers import SEQUENCES
 
-from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
+from salientvo.eval.config import EvalConfig
 from salientvo.eval.datasets import Dataset, find_sequences
+from salientvo.eval.report import score_and_report
+from salientvo.eval.run import run_benchmark
 from salientvo.train.clips import read_training_sequences
 from salientvo.vo.config import CPU_PRESET, PRESETS
 from salientvo.vo.factory import PRESET_NETWORKS
@@ -56,7 +58,7 @@ def main() -> None:
         for g, (sequences, size) in enumerate(groups):
             out = args.out / name / str(g)
             run_benchmark(sequences, EvalConfig(preset=name, resize=size), out)
-            for score in score_results(out):
+            for score in score_and_report(out):
                 ate = score.trials[0].ate_m
                 names.append(score.sequence)
                 cells.append("×" if ate is None else f"{ate:.3f}")

@@ -27,8 +27,10 @@ from salientvo.cli.demo import demo_config
 from salientvo.data.synthetic.effects import EffectsConfig
 from salientvo.data.synthetic.sequence import render_sequence
 from salientvo.data.tartanair import read_tartanair
-from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
+from salientvo.eval.config import EvalConfig
 from salientvo.eval.datasets import Dataset, find_sequences
+from salientvo.eval.report import score_and_report
+from salientvo.eval.run import run_benchmark
 
 LIGHTS_RATIO = 1.2
 REAL = [
@@ -41,7 +43,7 @@ REAL = [
 
 def _score(sequences, config: EvalConfig, out: Path):
     run_benchmark(sequences, config, out)
-    (score,) = score_results(out)
+    (score,) = score_and_report(out)
     trial = score.trials[0]
     ates = [t.ate_m for t in score.trials if t.ate_m is not None]
     return {

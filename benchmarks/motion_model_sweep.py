@@ -23,7 +23,9 @@ from pathlib import Path
 from salientvo.cli.synth import DEFAULT_PHOTOS
 from salientvo.data.synthetic.sequence import SynthConfig, render_dataset
 from salientvo.data.tartanair import read_tartanair
-from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
+from salientvo.eval.config import EvalConfig
+from salientvo.eval.report import score_and_report
+from salientvo.eval.run import run_benchmark
 
 TUNING_SEED = 4
 TUNING_SEQUENCES = 12
@@ -38,7 +40,7 @@ def _mean_ates(weights: str | None, trials: int, damping: tuple[float, float], s
     config = EvalConfig(weights=weights, trials=trials, translation_damping=t, rotation_damping=r)
     run_benchmark(sequences, config, out / name)
     ates = {}
-    for score in score_results(out / name):
+    for score in score_and_report(out / name):
         values = [trial.ate_m for trial in score.trials]
         ates[score.sequence] = math.inf if None in values else sum(values) / len(values)
     return ates

@@ -11,14 +11,11 @@ import torch
 from salientvo.data.sequence import Calibration
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
-from salientvo.eval import benchmark
-from salientvo.eval.benchmark import (
-    COINCIDENT_LIMIT,
-    EvalConfig,
-    Method,
-    run_benchmark,
-    score_results,
-)
+from salientvo.eval import run
+from salientvo.eval.config import CONFIG_FILE, RESOLVED_KEY, EvalConfig, Method
+from salientvo.eval.report import score_and_report
+from salientvo.eval.run import run_benchmark
+from salientvo.eval.score import COINCIDENT_LIMIT, _errors
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory
@@ -44,7 +41,7 @@ def spread_rms(positions: np.ndarray) -> float:
 def test_coincident_limit_is_the_ground_truth_spread_and_bounds_every_estimate():
     gt = random_trajectory(40, seed=1)
     constant = Trajectory(gt.timestamps, SE3.identity(40, dtype=torch.float64))
-    limit, rpe, alignment = benchmark._errors(gt, constant, 0.01, with_rpe=True)
+    limit, rpe, alignment = _errors(gt, constant, 0.01, with_rpe=True)
     assert alignment == COINCIDENT_LIMIT
     assert limit == pytest.approx(spread_rms(gt.positions.numpy()), rel=1e-12)
     # No motion against the ground truth's relative motions (consecutive pairs).
@@ -66,7 +63,7 @@ def test_constant_pose_baseline_is_scored_like_any_method(sequence, tmp_path):
     est = Trajectory.load_tum(tmp_path / "walk" / "trial_1.txt")
     assert len(est) == len(sequence)
     assert torch.equal(est.T_world_cam.data, SE3.identity(len(sequence), dtype=torch.float64).data)
-    (score,) = score_results(tmp_path)
+    (score,) = score_and_report(tmp_path)
     gt = sequence.ground_truth.positions.numpy()
     assert [t.ate_m for t in score.trials] == pytest.approx([spread_rms(gt)] * 2, rel=1e-9)
     assert all(t.alignment == COINCIDENT_LIMIT for t in score.trials)
@@ -81,8 +78,8 @@ def test_constant_pose_baseline_is_scored_like_any_method(sequence, tmp_path):
 def test_the_odometry_never_scores_worse_than_the_constant_pose(sequence, tmp_path):
     run_benchmark([sequence], EvalConfig(), tmp_path / "odometry")
     run_benchmark([sequence], EvalConfig(method=Method.CONSTANT_POSE.value), tmp_path / "constant")
-    (odometry,) = score_results(tmp_path / "odometry")
-    (constant,) = score_results(tmp_path / "constant")
+    (odometry,) = score_and_report(tmp_path / "odometry")
+    (constant,) = score_and_report(tmp_path / "constant")
     assert odometry.trials[0].status == "ok"
     assert odometry.ate_mean <= constant.ate_mean + 1e-9
 
@@ -108,11 +105,11 @@ def test_the_odometry_gets_transformed_frames_every_stride_th_frame(
         configs.append(vo_config)
         return type("Setup", (), {"odometry": RecordingOdometry(recorded)})()
 
-    monkeypatch.setattr(benchmark, "build_odometry", fake_build)
+    monkeypatch.setattr(run, "build_odometry", fake_build)
     calibration = Calibration(80.0, 81.0, 47.5, 35.5)
     seq = replace(sequence, calibration=calibration)
     config = EvalConfig(stride=3, resize=(352, 256), crop=(16, 8), nms_radius=1, removal_window=18)
-    record = benchmark.run_sequence(seq, config, trial=1, folder=tmp_path)
+    record = run.run_sequence(seq, config, trial=1, folder=tmp_path)
     assert record.status == "ok" and record.frames == 4
     assert [f[1] for f in recorded] == [0.0, 3.0, 6.0, 9.0]
     assert {f[0] for f in recorded} == {(3, 240, 320)}
@@ -138,15 +135,15 @@ def test_results_of_another_resolved_preset_are_not_resumed(tmp_path):
     config = EvalConfig(preset="cpu")
     run_benchmark([], config, tmp_path)  # writes the configuration file only
     run_benchmark([], config, tmp_path)  # the same settings resume
-    path = tmp_path / benchmark.CONFIG_FILE
+    path = tmp_path / CONFIG_FILE
     stored = json.loads(path.read_text())
     # The same preset name, resolved by another version of the preset:
-    stored[benchmark.RESOLVED_KEY]["vo_config_trial_0"]["translation_damping"] = 0.5
+    stored[RESOLVED_KEY]["vo_config_trial_0"]["translation_damping"] = 0.5
     path.write_text(json.dumps(stored))
     with pytest.raises(FileExistsError, match="another configuration"):
         run_benchmark([], config, tmp_path)
     # An older file without the resolved settings is judged by its settings.
-    del stored[benchmark.RESOLVED_KEY]
+    del stored[RESOLVED_KEY]
     path.write_text(json.dumps(stored))
     run_benchmark([], config, tmp_path)
     with pytest.raises(FileExistsError, match="another configuration"):

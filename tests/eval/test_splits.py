@@ -4,7 +4,7 @@ from dataclasses import fields
 
 import pytest
 
-from salientvo.eval.benchmark import EvalConfig
+from salientvo.eval.config import EvalConfig
 from salientvo.eval.datasets import Dataset
 from salientvo.eval.splits import PAPER_PROTOCOLS, SplitError, protocol
 from salientvo.vo.config import PRESETS

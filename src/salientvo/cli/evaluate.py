@@ -23,8 +23,10 @@ import torch
 
 from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
-from salientvo.eval.benchmark import EvalConfig, Method, RunRecord, run_benchmark, score_results
+from salientvo.eval.config import EvalConfig, Method
 from salientvo.eval.datasets import Dataset, find_sequences, sequence_folders
+from salientvo.eval.report import score_and_report
+from salientvo.eval.run import RunRecord, run_benchmark
 from salientvo.eval.splits import SPLITS, DatasetProtocol, SplitError, protocol
 from salientvo.models import shipped_weights
 from salientvo.nn.precision import Precision
@@ -196,6 +198,6 @@ def main(args: argparse.Namespace) -> int:
     except (FileExistsError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
-    score_results(args.out, {s.name: len(s) for s in sequences})
+    score_and_report(args.out, {s.name: len(s) for s in sequences})
     print((args.out / "results.md").read_text())
     return 0

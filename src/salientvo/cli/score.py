@@ -113,7 +113,8 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _rescore(folder: Path) -> int:
-    from salientvo.eval.benchmark import CONFIG_FILE, score_results
+    from salientvo.eval.config import CONFIG_FILE
+    from salientvo.eval.report import score_and_report
 
     if not (folder / CONFIG_FILE).is_file():
         print(
@@ -121,6 +122,6 @@ def _rescore(folder: Path) -> int:
             file=sys.stderr,
         )
         return 2
-    score_results(folder)
+    score_and_report(folder)
     print((folder / "results.md").read_text())
     return 0

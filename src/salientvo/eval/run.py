@@ -1,0 +1,147 @@
+"""Phase 1 of an evaluation: the runs, one TUM trajectory per sequence and trial, written
+into a results folder (its layout: :mod:`salientvo.eval.config`).
+
+A run that finished (its ``.json`` exists) is not redone, so an interrupted evaluation
+resumes. Trials differ only by the odometry's seed (the random initial inverse depths and,
+with random patches, the patch centres). A run that crashes is recorded as such (scoring
+reports it as a failure, ×), never dropped.
+
+Methods: ``odometry`` (the default), and ``constant-pose``, a trivial baseline that puts
+every frame at the identity (reads no image; trials are identical).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from salientvo.data.folder import FramePreparer
+from salientvo.data.sequence import ImageSequence
+from salientvo.eval.config import (
+    CONFIG_FILE,
+    GROUND_TRUTH_FILE,
+    RESOLVED_KEY,
+    SEQUENCE_FILE,
+    EvalConfig,
+    Method,
+    trial_paths,
+)
+from salientvo.geometry.lie import SE3
+from salientvo.geometry.trajectory import Trajectory, TUMWriter, atomic_write_text
+from salientvo.nn.precision import Precision
+from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    frames: int
+    seconds: float
+    status: str  # "ok" or "crashed: …"
+
+
+def _frame_indices(seq: ImageSequence, stride: int) -> range:
+    return range(0, len(seq), stride)
+
+
+def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter) -> int:
+    """Run the odometry over every ``stride``-th frame; the number of frames tracked."""
+    setup = build_odometry(
+        config.vo_config(trial),
+        config.weights,
+        device=config.device,
+        network_if_random=PRESET_NETWORKS[config.preset],
+        on_final_pose=lambda _f, t, pose: writer.append(t, pose),
+        precision=Precision(config.precision),
+    )
+    prepare = FramePreparer(seq.calibration)
+    transform = config.frames
+    K: torch.Tensor | None = None
+    frames = 0
+    for index in _frame_indices(seq, config.stride):
+        undistorted = prepare(seq.image(index), str(seq.image_paths[index]))
+        if K is None:
+            h, w = undistorted.shape[:2]
+            K = torch.tensor(transform.intrinsics(seq.calibration.intrinsics, w, h))
+        image = transform(undistorted)
+        setup.odometry.track(
+            torch.from_numpy(image).permute(2, 0, 1).contiguous(), float(seq.timestamps[index]), K
+        )
+        frames += 1
+    writer.finish(setup.odometry.finish())
+    return frames
+
+
+def _constant_pose(seq: ImageSequence, config: EvalConfig, writer: TUMWriter) -> int:
+    """The trivial baseline: every ``stride``-th frame at the identity pose."""
+    stamps = torch.as_tensor(seq.timestamps[:: config.stride], dtype=torch.float64)
+    writer.finish(Trajectory(stamps, SE3.identity(len(stamps), dtype=torch.float64)))
+    return len(stamps)
+
+
+def run_sequence(seq: ImageSequence, config: EvalConfig, trial: int, folder: Path) -> RunRecord:
+    """Run the configured method on one sequence and write its trajectory and record."""
+    traj_path, record_path = trial_paths(folder, trial)
+    writer = TUMWriter(traj_path)
+    tic = time.perf_counter()
+    frames = 0
+    try:
+        if config.method == Method.CONSTANT_POSE:
+            frames = _constant_pose(seq, config, writer)
+        else:
+            frames = _track(seq, config, trial, writer)
+        status = "ok"
+    except Exception as exc:  # a crashing run is a result (×), not the end of the evaluation
+        writer.close()
+        status = f"crashed: {type(exc).__name__}: {exc}"
+        traceback.print_exc()
+    record = RunRecord(frames=frames, seconds=time.perf_counter() - tic, status=status)
+    atomic_write_text(record_path, json.dumps(asdict(record), indent=2) + "\n")
+    return record
+
+
+def _same_configuration(stored: dict[str, Any], text: str) -> bool:
+    """Whether a results folder's configuration file is this one's: the settings, and the
+    odometry settings they resolved to (a preset changed by a new version of salientvo
+    must not be resumed into old results; files without them are judged by the settings)."""
+    current = json.loads(text)
+    if EvalConfig.from_dict(stored) != EvalConfig.from_dict(current):
+        return False
+    return RESOLVED_KEY not in stored or stored[RESOLVED_KEY] == current[RESOLVED_KEY]
+
+
+def run_benchmark(
+    sequences: list[ImageSequence],
+    config: EvalConfig,
+    out: Path,
+    on_run: Callable[[str, int, RunRecord | None], None] | None = None,
+) -> None:
+    """Phase 1: every (sequence, trial) run not done yet; ``on_run`` hears of each."""
+    out.mkdir(parents=True, exist_ok=True)
+    config_path = out / CONFIG_FILE
+    text = json.dumps(config.to_dict(), indent=2, sort_keys=True) + "\n"
+    if config_path.is_file() and not _same_configuration(json.loads(config_path.read_text()), text):
+        raise FileExistsError(f"{out} holds results of another configuration; choose another --out")
+    atomic_write_text(config_path, text)
+    for seq in sequences:
+        if seq.ground_truth is None:
+            raise ValueError(f"sequence {seq.name} has no ground truth to score against")
+        folder = out / seq.name
+        folder.mkdir(exist_ok=True)
+        seq.ground_truth.save_tum(folder / GROUND_TRUTH_FILE)
+        info = {"frames": len(seq), "ground_truth": str(seq.ground_truth_kind)}
+        atomic_write_text(folder / SEQUENCE_FILE, json.dumps(info, indent=2) + "\n")
+        for trial in range(config.trials):
+            if trial_paths(folder, trial)[1].is_file():
+                if on_run is not None:
+                    on_run(seq.name, trial, None)  # already done
+                continue
+            record = run_sequence(seq, config, trial, folder)
+            if on_run is not None:
+                on_run(seq.name, trial, record)
