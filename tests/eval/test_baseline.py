@@ -15,10 +15,12 @@ from salientvo.eval import run
 from salientvo.eval.config import CONFIG_FILE, RESOLVED_KEY, EvalConfig, Method
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
-from salientvo.eval.score import COINCIDENT_LIMIT, _errors
+from salientvo.eval.score import TrialAlignment, trajectory_errors
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory
+from salientvo.nn.precision import Precision
+from salientvo.vo.config import PatchSelectionMode
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +43,9 @@ def spread_rms(positions: np.ndarray) -> float:
 def test_coincident_limit_is_the_ground_truth_spread_and_bounds_every_estimate():
     gt = random_trajectory(40, seed=1)
     constant = Trajectory(gt.timestamps, SE3.identity(40, dtype=torch.float64))
-    limit, rpe, alignment = _errors(gt, constant, 0.01, with_rpe=True)
-    assert alignment == COINCIDENT_LIMIT
+    errors = trajectory_errors(gt, constant, 0.01, with_rpe=True)
+    limit, rpe = errors.ate_m, errors.rpe_translation_m
+    assert errors.alignment is TrialAlignment.COINCIDENT_LIMIT
     assert limit == pytest.approx(spread_rms(gt.positions.numpy()), rel=1e-12)
     # No motion against the ground truth's relative motions (consecutive pairs).
     steps = np.linalg.norm(np.diff(gt.positions.numpy(), axis=0), axis=1)
@@ -66,7 +69,7 @@ def test_constant_pose_baseline_is_scored_like_any_method(sequence, tmp_path):
     (score,) = score_and_report(tmp_path)
     gt = sequence.ground_truth.positions.numpy()
     assert [t.ate_m for t in score.trials] == pytest.approx([spread_rms(gt)] * 2, rel=1e-9)
-    assert all(t.alignment == COINCIDENT_LIMIT for t in score.trials)
+    assert all(t.alignment is TrialAlignment.COINCIDENT_LIMIT for t in score.trials)
     assert score.trials[0].posed_fraction == 1.0
     table = (tmp_path / "results.md").read_text()
     assert f"| walk | {spread_rms(gt):.3f}‡ |" in table and "Method constant-pose" in table
@@ -129,6 +132,17 @@ def test_configs_read_back_and_older_files_get_defaults():
     assert EvalConfig.from_dict(old) == EvalConfig()
     with pytest.raises(ValueError, match="fly"):
         EvalConfig(method="fly")
+    # The choices are stored as their strings and read back as the enums.
+    chosen = EvalConfig(method="constant-pose", selection="random", precision="bfloat16")
+    stored = json.loads(json.dumps(chosen.to_dict()))
+    assert (stored["method"], stored["selection"], stored["precision"]) == (
+        "constant-pose",
+        "random",
+        "bfloat16",
+    )
+    back = EvalConfig.from_dict(stored)
+    assert back == chosen and back.method is Method.CONSTANT_POSE
+    assert back.selection is PatchSelectionMode.RANDOM and back.precision is Precision.BFLOAT16
 
 
 def test_results_of_another_resolved_preset_are_not_resumed(tmp_path):

@@ -147,8 +147,8 @@ def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> Eva
         "stride": _stride(args, split),
         "seed": args.seed,
         "device": args.device,
-        "precision": args.precision,
-        "method": args.method,
+        "precision": Precision(args.precision),
+        "method": Method(args.method),
         "dataset": args.dataset,
         "patch_lifetime": args.patch_lifetime,
         "image_margin_px": args.image_margin,
@@ -187,7 +187,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: --device cuda: no CUDA device is available", file=sys.stderr)
         return 2
     deterministic_cuda(config.device)
-    if config.method == Method.ODOMETRY and args.weights is None:
+    if config.method is Method.ODOMETRY and args.weights is None:
         shipped = shipped_weights(PRESET_NETWORKS[config.preset])
         print(
             RANDOM_WEIGHTS_WARNING if shipped is None else f"weights: shipped model {shipped}",

@@ -54,7 +54,7 @@ class EvalConfig:
     max_diff: float = 0.02
     #: a run that poses fewer of its frames than this is a failure
     min_posed_fraction: float = 0.9
-    method: str = Method.ODOMETRY.value
+    method: Method = Method.ODOMETRY
     #: the split whose protocol set the settings below (None: none)
     split: str | None = None
     dataset: str | None = None
@@ -63,8 +63,8 @@ class EvalConfig:
     crop: tuple[int, int] = (0, 0)
     #: odometry settings replacing the preset's (None: the preset's)
     nms_radius: int | None = None
-    #: patch selection at inference ("salient" or "random"; None: the preset's)
-    selection: str | None = None
+    #: patch selection at inference (None: the preset's)
+    selection: PatchSelectionMode | None = None
     removal_window: int | None = None
     #: frames a patch gets edges to, and the BA's image margin (None: the preset's)
     patch_lifetime: int | None = None
@@ -74,12 +74,17 @@ class EvalConfig:
     rotation_damping: float | None = None
     #: EuRoC: camera ground truth (T_BS applied) or, as DPVO, the body's
     camera_ground_truth: bool = True
-    #: the network's arithmetic (a :class:`Precision` value)
-    precision: str = Precision.FLOAT32.value
+    #: the network's arithmetic
+    precision: Precision = Precision.FLOAT32
 
     def __post_init__(self) -> None:
-        Method(self.method)  # raises ValueError for an unknown method
-        check_precision(Precision(self.precision), torch.device(self.device))
+        # The choices also come as their strings (eval_config.json, the command line);
+        # an unknown one raises ValueError.
+        object.__setattr__(self, "method", Method(self.method))
+        object.__setattr__(self, "precision", Precision(self.precision))
+        if self.selection is not None:
+            object.__setattr__(self, "selection", PatchSelectionMode(self.selection))
+        check_precision(self.precision, torch.device(self.device))
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}")
         if self.trials < 1 or self.stride < 1:
@@ -96,10 +101,7 @@ class EvalConfig:
             name: value
             for name, value in (
                 ("nms_radius", self.nms_radius),
-                (
-                    "selection",
-                    None if self.selection is None else PatchSelectionMode(self.selection),
-                ),
+                ("selection", self.selection),
                 ("removal_window", self.removal_window),
                 ("patch_lifetime", self.patch_lifetime),
                 ("translation_damping", self.translation_damping),
@@ -115,7 +117,7 @@ class EvalConfig:
     def to_dict(self) -> dict[str, Any]:
         """The settings and, under ``resolved``, the odometry settings they give."""
         data: dict[str, Any] = asdict(self)
-        vo = asdict(self.vo_config()) if self.method == Method.ODOMETRY else None
+        vo = asdict(self.vo_config()) if self.method is Method.ODOMETRY else None
         data[RESOLVED_KEY] = {"vo_config_trial_0": vo, "frames": asdict(self.frames)}
         return data
 
@@ -134,6 +136,15 @@ class EvalConfig:
         return EvalConfig.from_dict(json.loads((out / CONFIG_FILE).read_text()))
 
 
-def trial_paths(folder: Path, trial: int) -> tuple[Path, Path]:
-    """The estimate (TUM) and the record (JSON) of a trial in a sequence's folder."""
-    return folder / f"trial_{trial}.txt", folder / f"trial_{trial}.json"
+@dataclass(frozen=True)
+class TrialPaths:
+    """A trial's files in its sequence's folder."""
+
+    #: the estimate (TUM)
+    trajectory: Path
+    #: the run's record (JSON: frames, seconds, status)
+    record: Path
+
+
+def trial_paths(folder: Path, trial: int) -> TrialPaths:
+    return TrialPaths(folder / f"trial_{trial}.txt", folder / f"trial_{trial}.json")

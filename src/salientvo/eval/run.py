@@ -35,7 +35,6 @@ from salientvo.eval.config import (
 )
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.trajectory import Trajectory, TUMWriter, atomic_write_text
-from salientvo.nn.precision import Precision
 from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
 
 
@@ -58,7 +57,7 @@ def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter
         device=config.device,
         network_if_random=PRESET_NETWORKS[config.preset],
         on_final_pose=lambda _f, t, pose: writer.append(t, pose),
-        precision=Precision(config.precision),
+        precision=config.precision,
     )
     prepare = FramePreparer(seq.calibration)
     transform = config.frames
@@ -87,12 +86,12 @@ def _constant_pose(seq: ImageSequence, config: EvalConfig, writer: TUMWriter) ->
 
 def run_sequence(seq: ImageSequence, config: EvalConfig, trial: int, folder: Path) -> RunRecord:
     """Run the configured method on one sequence and write its trajectory and record."""
-    traj_path, record_path = trial_paths(folder, trial)
-    writer = TUMWriter(traj_path)
+    paths = trial_paths(folder, trial)
+    writer = TUMWriter(paths.trajectory)
     tic = time.perf_counter()
     frames = 0
     try:
-        if config.method == Method.CONSTANT_POSE:
+        if config.method is Method.CONSTANT_POSE:
             frames = _constant_pose(seq, config, writer)
         else:
             frames = _track(seq, config, trial, writer)
@@ -102,7 +101,7 @@ def run_sequence(seq: ImageSequence, config: EvalConfig, trial: int, folder: Pat
         status = f"crashed: {type(exc).__name__}: {exc}"
         traceback.print_exc()
     record = RunRecord(frames=frames, seconds=time.perf_counter() - tic, status=status)
-    atomic_write_text(record_path, json.dumps(asdict(record), indent=2) + "\n")
+    atomic_write_text(paths.record, json.dumps(asdict(record), indent=2) + "\n")
     return record
 
 
@@ -138,7 +137,7 @@ def run_benchmark(
         info = {"frames": len(seq), "ground_truth": str(seq.ground_truth_kind)}
         atomic_write_text(folder / SEQUENCE_FILE, json.dumps(info, indent=2) + "\n")
         for trial in range(config.trials):
-            if trial_paths(folder, trial)[1].is_file():
+            if trial_paths(folder, trial).record.is_file():
                 if on_run is not None:
                     on_run(seq.name, trial, None)  # already done
                 continue

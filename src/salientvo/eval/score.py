@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ import torch
 
 from salientvo.data.sequence import GroundTruthKind
 from salientvo.eval.config import GROUND_TRUTH_FILE, SEQUENCE_FILE, EvalConfig, trial_paths
-from salientvo.geometry.align import AlignmentError
+from salientvo.geometry.align import Alignment, AlignmentError
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import (
     AssociationError,
@@ -39,9 +40,14 @@ from salientvo.geometry.trajectory import Trajectory
 
 #: estimate positions whose variance is at most this coincide (as the alignment decides)
 COINCIDENT_VARIANCE = torch.finfo(torch.float64).eps
-#: how a trial was aligned: Sim(3), or the limit for coincident estimate positions
-SIM3 = "sim3"
-COINCIDENT_LIMIT = "coincident-limit"
+
+
+class TrialAlignment(StrEnum):
+    """How a trial was aligned to the ground truth for its score."""
+
+    SIM3 = "sim3"
+    #: the least-squares limit for coincident estimate positions (scale 0)
+    COINCIDENT_LIMIT = "coincident-limit"
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,7 @@ class TrialScore:
     rpe_translation_m: float | None
     posed_fraction: float
     ms_per_frame: float | None
-    #: SIM3, or COINCIDENT_LIMIT for an estimate whose positions coincide
-    alignment: str = SIM3
+    alignment: TrialAlignment = TrialAlignment.SIM3
 
 
 def _coincident(gt: Trajectory, est: Trajectory, max_diff: float) -> bool:
@@ -71,19 +76,28 @@ def _coincident_limit_ate(gt: Trajectory, est: Trajectory, max_diff: float) -> f
     return float((spread * spread).sum(-1).mean().sqrt())
 
 
-def _errors(
+@dataclass(frozen=True)
+class TrajectoryErrors:
+    ate_m: float
+    #: None: not computed (ground truth of positions only)
+    rpe_translation_m: float | None
+    alignment: TrialAlignment
+
+
+def trajectory_errors(
     gt: Trajectory, est: Trajectory, max_diff: float, with_rpe: bool
-) -> tuple[float, float | None, str]:
+) -> TrajectoryErrors:
     """ATE and RPE (m) of an estimate after Sim(3) alignment, and the alignment used."""
     if _coincident(gt, est, max_diff):
-        ate, align, alignment = _coincident_limit_ate(gt, est, max_diff), "none", COINCIDENT_LIMIT
+        ate = _coincident_limit_ate(gt, est, max_diff)
+        align, alignment = Alignment.NONE, TrialAlignment.COINCIDENT_LIMIT
     else:
-        result = absolute_trajectory_error(gt, est, "sim3", max_diff=max_diff)
-        ate, align, alignment = result.translation.rmse, "sim3", SIM3
+        result = absolute_trajectory_error(gt, est, Alignment.SIM3, max_diff=max_diff)
+        ate, align, alignment = result.translation.rmse, Alignment.SIM3, TrialAlignment.SIM3
     rpe = None
     if with_rpe:
         rpe = relative_pose_error(gt, est, align=align, max_diff=max_diff).translation.rmse
-    return ate, rpe, alignment
+    return TrajectoryErrors(ate, rpe, alignment)
 
 
 def aligned_estimate(gt: Trajectory, est: Trajectory, max_diff: float) -> Trajectory:
@@ -93,7 +107,7 @@ def aligned_estimate(gt: Trajectory, est: Trajectory, max_diff: float) -> Trajec
         data = est.T_world_cam.data.clone()
         data[:, :3] = matched.mean(0).to(data.dtype)
         return Trajectory(est.timestamps, SE3(data))
-    ate = absolute_trajectory_error(gt, est, "sim3", max_diff=max_diff)
+    ate = absolute_trajectory_error(gt, est, Alignment.SIM3, max_diff=max_diff)
     return Trajectory(est.timestamps, ate.alignment.transform_se3(est.T_world_cam))
 
 
@@ -105,12 +119,12 @@ def _score_trial(
     frames_in_sequence: int,
     kind: GroundTruthKind = GroundTruthKind.POSES,
 ) -> TrialScore:
-    traj_path, record_path = trial_paths(folder, trial)
-    record = json.loads(record_path.read_text())
+    paths = trial_paths(folder, trial)
+    record = json.loads(paths.record.read_text())
     ms = 1000.0 * record["seconds"] / max(record["frames"], 1)
     if record["status"] != "ok":
         return TrialScore(trial, record["status"], None, None, 0.0, ms)
-    est = Trajectory.load_tum(traj_path)
+    est = Trajectory.load_tum(paths.trajectory)
     expected = math.ceil(frames_in_sequence / config.stride)
     posed = len(est) / max(expected, 1)
     if not bool(torch.isfinite(est.T_world_cam.data).all()):
@@ -118,12 +132,12 @@ def _score_trial(
     if posed < config.min_posed_fraction:
         return TrialScore(trial, f"posed only {posed:.0%} of the frames", None, None, posed, ms)
     try:
-        ate, rpe, alignment = _errors(
-            gt, est, config.max_diff, with_rpe=kind is GroundTruthKind.POSES
-        )
+        errors = trajectory_errors(gt, est, config.max_diff, with_rpe=kind is GroundTruthKind.POSES)
     except (AlignmentError, AssociationError) as exc:
         return TrialScore(trial, f"cannot score: {exc}", None, None, posed, ms)
-    return TrialScore(trial, "ok", ate, rpe, posed, ms, alignment)
+    return TrialScore(
+        trial, "ok", errors.ate_m, errors.rpe_translation_m, posed, ms, errors.alignment
+    )
 
 
 @dataclass(frozen=True)
@@ -168,7 +182,7 @@ def score_results(
         kind = GroundTruthKind(info.get("ground_truth", GroundTruthKind.POSES))
         frames = (frames_per_sequence or {}).get(folder.name, info.get("frames"))
         if frames is None:
-            records = [json.loads(trial_paths(folder, t)[1].read_text()) for t in trials]
+            records = [json.loads(trial_paths(folder, t).record.read_text()) for t in trials]
             frames = max((r["frames"] for r in records), default=0) * config.stride
         scores.append(
             SequenceScore(
