@@ -23,8 +23,10 @@ import torch
 
 from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
-from salientvo.eval.benchmark import EvalConfig, Method, RunRecord, run_benchmark, score_results
+from salientvo.eval.config import EvalConfig, Method
 from salientvo.eval.datasets import Dataset, find_sequences, sequence_folders
+from salientvo.eval.report import score_and_report
+from salientvo.eval.run import RunRecord, run_benchmark
 from salientvo.eval.splits import SPLITS, DatasetProtocol, SplitError, protocol
 from salientvo.models import shipped_weights
 from salientvo.nn.precision import Precision
@@ -145,8 +147,8 @@ def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> Eva
         "stride": _stride(args, split),
         "seed": args.seed,
         "device": args.device,
-        "precision": args.precision,
-        "method": args.method,
+        "precision": Precision(args.precision),
+        "method": Method(args.method),
         "dataset": args.dataset,
         "patch_lifetime": args.patch_lifetime,
         "image_margin_px": args.image_margin,
@@ -185,7 +187,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: --device cuda: no CUDA device is available", file=sys.stderr)
         return 2
     deterministic_cuda(config.device)
-    if config.method == Method.ODOMETRY and args.weights is None:
+    if config.method is Method.ODOMETRY and args.weights is None:
         shipped = shipped_weights(PRESET_NETWORKS[config.preset])
         print(
             RANDOM_WEIGHTS_WARNING if shipped is None else f"weights: shipped model {shipped}",
@@ -196,6 +198,6 @@ def main(args: argparse.Namespace) -> int:
     except (FileExistsError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
-    score_results(args.out, {s.name: len(s) for s in sequences})
+    score_and_report(args.out, {s.name: len(s) for s in sequences})
     print((args.out / "results.md").read_text())
     return 0
