@@ -28,8 +28,8 @@ from salientvo.eval.config import EvalConfig
 from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
-from salientvo.train.config import RECIPES
 from salientvo.train.loop import WEIGHTS_FILE
+from salientvo.train.recipes import RECIPES
 from salientvo.train.stages import run_pose_stage, run_pretrain
 
 REAL = [

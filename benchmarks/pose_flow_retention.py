@@ -30,7 +30,8 @@ from benchmarks.flow_correction import benchmark_sequences
 
 from salientvo.eval.edge_flow import audit_edges
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
-from salientvo.train.config import SMALL_RECIPE, PerturbedStart, PoseStageConfig
+from salientvo.train.config import PerturbedStart, PoseStageConfig
+from salientvo.train.recipes import SMALL_RECIPE
 from salientvo.train.stages import run_pose_stage
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry

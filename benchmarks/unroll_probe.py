@@ -29,8 +29,9 @@ from benchmarks.flow_correction import benchmark_sequences
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.update import UpdateOutput
 from salientvo.train.clips import load_clip, pose_distance_matrix, sample_clip_frames
-from salientvo.train.config import SMALL_RECIPE, PerturbedStart, PoseStageConfig
+from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.losses import ScaleMode
+from salientvo.train.recipes import SMALL_RECIPE
 from salientvo.train.unroll import pose_unroll_loss
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry

@@ -5,13 +5,8 @@ from dataclasses import replace
 import pytest
 import torch
 
-from salientvo.train.config import (
-    CALIBRATED_FAR_FRACTION,
-    SMALL_CALIBRATED_RECIPE,
-    SMALL_DISTURBED_RECIPE,
-    SMALL_RECIPE,
-)
 from salientvo.train.pretrain import start_displacements
+from salientvo.train.recipes import SMALL_RECIPE
 
 E = 20_000
 
@@ -40,17 +35,6 @@ def test_the_far_share_starts_in_the_stated_ring():
     assert float(length[far].mean()) == pytest.approx(16.0, rel=0.03)
     # a uniform direction: no preferred axis or sign
     assert float(shift[far].mean(0).abs().max()) < 0.5
-
-
-def test_small_calibrated_differs_from_small_disturbed_only_in_the_far_share():
-    calibrated, disturbed = SMALL_CALIBRATED_RECIPE, SMALL_DISTURBED_RECIPE
-    assert calibrated.flow.far_fraction == CALIBRATED_FAR_FRACTION > 0
-    assert replace(calibrated.flow, far_fraction=0.0) == disturbed.flow
-    assert (calibrated.feature, calibrated.pose, calibrated.refine) == (
-        disturbed.feature,
-        disturbed.pose,
-        disturbed.refine,
-    )
 
 
 def test_far_settings_are_checked():

@@ -20,9 +20,10 @@ from safetensors.torch import load_file
 from salientvo.cli.main import main
 from salientvo.nn.network import random_network
 from salientvo.train.clips import read_training_sequences
-from salientvo.train.config import MICRO_RECIPE, PerturbedStart, PhotoFlowConfig, with_seed
+from salientvo.train.config import PerturbedStart, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import WEIGHTS_FILE, TrainingError
+from salientvo.train.recipes import MICRO_RECIPE, with_seed
 from salientvo.train.stages import PoseTask, PretrainTask, run_pose_stage, run_pretrain
 from tests.helpers import SEQUENCES
 

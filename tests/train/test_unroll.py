@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from salientvo.geometry.lie import SE3
-from salientvo.train.config import MICRO_RECIPE, PerturbedStart
+from salientvo.train.config import PerturbedStart
+from salientvo.train.recipes import MICRO_RECIPE
 from salientvo.train.unroll import MEAN_INITIAL_INV_DEPTH, perturbed_start, start_added_frame
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.graph import PatchGraph

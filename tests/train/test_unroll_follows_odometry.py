@@ -17,7 +17,7 @@ import torch
 
 from salientvo.geometry.lie import SE3
 from salientvo.nn.grid import feature_intrinsics
-from salientvo.train.config import MICRO_RECIPE
+from salientvo.train.recipes import MICRO_RECIPE
 from salientvo.train.unroll import ClipUnroll, UnrollStart
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.graph import random_inv_depth

@@ -27,8 +27,9 @@ from salientvo.data.tartanair import read_tartanair
 from salientvo.models import shipped_weights
 from salientvo.nn.network import load_weights
 from salientvo.train.clips import load_clip, pose_distance_matrix, sample_clip_frames
-from salientvo.train.config import SMALL_RECIPE, PerturbedStart, PoseStageConfig
+from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.losses import ScaleMode
+from salientvo.train.recipes import SMALL_RECIPE
 from salientvo.train.unroll import pose_unroll_loss
 from tests.vo.test_trajectory_regression import FINGERPRINT_FILE, machine_fingerprint
 

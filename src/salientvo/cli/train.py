@@ -18,23 +18,28 @@ from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.images import ImageReadError
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.nn.network import WeightsError
-from salientvo.train.config import RECIPES, with_seed
 from salientvo.train.distributed import init_from_env
 from salientvo.train.loop import TrainingError
+from salientvo.train.recipes import RECIPES, Recipe, with_seed
 from salientvo.train.stages import run_pose_stage, run_pretrain
 
 #: losses shown in the progress bar, when a stage logs them
 SHOWN = ("loss", "feature_salient", "flow", "translation_err", "rotation_err_deg", "val_ate")
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
+def add_parser(
+    subparsers: argparse._SubParsersAction, recipes: dict[str, Recipe] | None = None
+) -> None:
+    """The ``train`` command with these recipes to choose from (default: the maintained
+    ones, :data:`salientvo.train.recipes.RECIPES`)."""
+    recipes = RECIPES if recipes is None else recipes
     p = subparsers.add_parser(
         "train",
         help="train a network: homography pre-training, pose-only training, salient refining",
         description=__doc__,
     )
     p.add_argument("stage", choices=["pretrain", "pose", "refine"])
-    p.add_argument("--recipe", choices=sorted(RECIPES), default="small")
+    p.add_argument("--recipe", choices=sorted(recipes), default="small")
     p.add_argument(
         "--data",
         required=True,
@@ -57,7 +62,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--photos",
         type=Path,
         default=None,
-        help="pose/refine: photos for the recipe's homography flow term (small-photoflow)",
+        help="pose/refine: photos for the recipe's homography flow term, where it has one",
     )
     p.add_argument(
         "--seed",
@@ -66,7 +71,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="training seed of every stage (default: the recipe's, 0); recorded in the run",
     )
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    p.set_defaults(handler=main)
+    p.set_defaults(handler=main, recipes=recipes)
 
 
 def _device(name: str) -> torch.device:
@@ -82,7 +87,7 @@ def _device(name: str) -> torch.device:
 
 
 def main(args: argparse.Namespace) -> int:
-    recipe = RECIPES[args.recipe]
+    recipe = args.recipes[args.recipe]
     if args.seed is not None:
         recipe = with_seed(recipe, args.seed)
     bar = None

@@ -1,21 +1,19 @@
-"""Training recipes: each stage's settings as frozen dataclasses.
+"""The settings of the training stages, as frozen dataclasses (the recipes' schema).
 
-A recipe holds the network architecture and the settings of the three stages of the paper
-(§III-B, §III-D, §III-E, §IV-A): homography pre-training (a feature sub-stage, then a flow
-sub-stage), pose-only training and salient patch refining. ``paper`` has the paper's
-numbers (and what it inherits from DPVO); ``small`` and ``micro`` are derived from it with
-:func:`dataclasses.replace` (never copied), for 2 CPU cores and for tests.
+Each stage of the paper (§III-B, §III-D, §III-E, §IV-A) has its settings class: homography
+pre-training (:class:`HomographyStageConfig`, a feature sub-stage, then a flow sub-stage),
+pose-only training and salient patch refining (:class:`PoseStageConfig`). The recipes that
+fill them in are in :mod:`salientvo.train.recipes`.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field
+from enum import StrEnum
 
 from salientvo.data.homography import HomographyConfig
-from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.optim.ba import TRAINING_BA_CONFIG, BAConfig
-from salientvo.vo.config import CPU_PRESET, PAPER_PRESET
+from salientvo.vo.config import PAPER_PRESET
 from salientvo.vo.motion import check_damping
 
 
@@ -51,9 +49,29 @@ class AugmentConfig:
     grayscale_probability: float = 0.1
 
 
-#: the flow pre-training's choices of what trains the confidence (see
-#: :attr:`HomographyStageConfig.confidence_target`)
-CONFIDENCE_TARGETS = ("nll", "landed")
+class SubStage(StrEnum):
+    #: L_F only: trains the matching encoder
+    FEATURE = "feature"
+    #: eq. 8: trains everything
+    FLOW = "flow"
+
+
+class ConfidenceTarget(StrEnum):
+    """What trains the flow pre-training's confidence (see
+    :attr:`HomographyStageConfig.confidence_target`)."""
+
+    NLL = "nll"
+    LANDED = "landed"
+
+
+def _check_choice(config: object, name: str, choices: type[StrEnum]) -> None:
+    """ValueError unless the field is one of the enum's values (stored as the enum)."""
+    value = getattr(config, name)
+    try:
+        object.__setattr__(config, name, choices(value))
+    except ValueError:
+        allowed = ", ".join(repr(c.value) for c in choices)
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}") from None
 
 
 @dataclass(frozen=True)
@@ -69,8 +87,7 @@ class HomographyStageConfig:
     """
 
     optim: OptimConfig
-    #: "feature": L_F only, trains the matching encoder; "flow": eq. 8, trains everything
-    sub_stage: str = "feature"
+    sub_stage: SubStage = SubStage.FEATURE
     homography: HomographyConfig = field(default_factory=HomographyConfig)
     num_salient: int = 96
     num_random: int = 32
@@ -95,7 +112,7 @@ class HomographyStageConfig:
     #: confidence against whether this update's δ lands within ``landed_px`` of the truth
     #: (its optimum is the probability of landing), δ still trained by the NLL's weighted
     #: squared error with the confidence held fixed
-    confidence_target: str = "nll"
+    confidence_target: ConfidenceTarget = ConfidenceTarget.NLL
     landed_px: float = 1.0
     #: γ of the feature loss (logits are γ · cosine similarity)
     temperature: float = 10.0
@@ -104,13 +121,8 @@ class HomographyStageConfig:
     weight_flow: float = 0.4
 
     def __post_init__(self) -> None:
-        if self.sub_stage not in ("feature", "flow"):
-            raise ValueError(f"sub_stage must be 'feature' or 'flow', got {self.sub_stage!r}")
-        if self.confidence_target not in CONFIDENCE_TARGETS:
-            raise ValueError(
-                f"confidence_target must be one of {CONFIDENCE_TARGETS}, "
-                f"got {self.confidence_target!r}"
-            )
+        _check_choice(self, "sub_stage", SubStage)
+        _check_choice(self, "confidence_target", ConfidenceTarget)
         if self.landed_px <= 0:
             raise ValueError("landed_px must be positive")
         if not 0 <= self.far_fraction <= 1:
@@ -202,7 +214,7 @@ class PhotoFlowConfig:
     weight: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.stage.sub_stage != "flow":
+        if self.stage.sub_stage is not SubStage.FLOW:
             raise ValueError("the photo flow term uses a flow sub-stage's settings")
         if self.weight <= 0:
             raise ValueError("the photo flow weight must be positive")
@@ -255,289 +267,3 @@ class PoseStageConfig:
             raise ValueError("a clip needs patches")
         if self.patch_lifetime < 1:
             raise ValueError("patch_lifetime must be positive")
-
-
-@dataclass(frozen=True)
-class Recipe:
-    name: str
-    network: NetworkConfig
-    feature: HomographyStageConfig
-    flow: HomographyStageConfig
-    pose: PoseStageConfig
-    refine: PoseStageConfig
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), indent=2, sort_keys=True, default=str)
-
-
-def _paper() -> Recipe:
-    feature = HomographyStageConfig(optim=OptimConfig(steps=100_000, lr=1e-4, batch_size=16))
-    flow = replace(
-        feature, sub_stage="flow", optim=OptimConfig(steps=20_000, lr=5e-5, batch_size=4)
-    )
-    pose = PoseStageConfig(optim=OptimConfig(steps=240_000, lr=8e-5))
-    refine = replace(
-        pose,
-        optim=OptimConfig(steps=60_000, lr=2e-6),
-        clip=replace(pose.clip, max_pose_distance=8.0),
-        num_salient=60,
-        num_random=20,
-    )
-    return Recipe("paper", PAPER_NETWORK, feature, flow, pose, refine)
-
-
-PAPER_RECIPE = _paper()
-
-
-def _small() -> Recipe:
-    """The shipped CPU model: the CPU network at 320×240, shorter clips, fewer patches."""
-    p = PAPER_RECIPE
-    homography = replace(p.feature.homography, height=192, width=256, frames=4)
-    feature = replace(
-        p.feature,
-        optim=replace(p.feature.optim, steps=1500, batch_size=2, lr=3e-4, checkpoint_every=100),
-        homography=homography,
-        num_salient=48,
-        num_random=16,
-        nms_radius=1,
-    )
-    flow = replace(
-        p.flow,
-        optim=replace(p.flow.optim, steps=600, batch_size=1, lr=2e-4, checkpoint_every=50),
-        homography=homography,
-        num_salient=48,
-        num_random=16,
-        nms_radius=1,
-        iterations=6,
-    )
-    clip = replace(p.pose.clip, frames=8, height=240, width=320)
-    pose = replace(
-        p.pose,
-        optim=replace(p.pose.optim, steps=2400, lr=2e-4, checkpoint_every=50),
-        clip=clip,
-        updates=10,
-        init_frames=5,
-        # From the first update: its δ (identity poses, fresh hidden state) is what the
-        # odometry's static-start probe reads; unsupervised, it shrank within 150 steps.
-        loss_from_update=0,
-        num_random=32,
-        nms_radius=1,
-        patch_lifetime=CPU_PRESET.patch_lifetime,
-        scale_switch=ScaleSwitchConfig(window=150, min_relative_decrease=0.05, max_fraction=0.5),
-        validate_every=200,
-        validation_frames=40,
-    )
-    refine = replace(
-        pose,
-        optim=replace(pose.optim, steps=200, lr=2e-5),
-        clip=replace(clip, max_pose_distance=p.refine.clip.max_pose_distance),
-        num_salient=24,
-        num_random=8,
-    )
-    return Recipe("small", CPU_NETWORK, feature, flow, pose, refine)
-
-
-SMALL_RECIPE = _small()
-
-
-def _small_extend() -> Recipe:
-    """A second `small` pose stage, started from a finished one (``--init``) on a larger
-    set of sequences: half the peak learning rate, half the steps. Its other stages are
-    `small`'s."""
-    s = SMALL_RECIPE
-    pose = replace(
-        s.pose,
-        optim=replace(s.pose.optim, steps=s.pose.optim.steps // 2, lr=s.pose.optim.lr / 2),
-    )
-    return replace(s, name="small-extend", pose=pose)
-
-
-SMALL_EXTEND_RECIPE = _small_extend()
-
-
-def _small_prior() -> Recipe:
-    """`small-extend` with the unroll's new frames started at the CPU odometry preset's
-    motion-model prediction (its damping factors) instead of the previous pose: training
-    sees the initial errors the odometry has at inference. Refining likewise."""
-    s = SMALL_EXTEND_RECIPE
-    prior = {
-        "translation_damping": CPU_PRESET.translation_damping,
-        "rotation_damping": CPU_PRESET.rotation_damping,
-    }
-    pose, refine = replace(s.pose, **prior), replace(s.refine, **prior)
-    return replace(s, name="small-prior", pose=pose, refine=refine)
-
-
-SMALL_PRIOR_RECIPE = _small_prior()
-
-
-def _small_photoflow() -> Recipe:
-    """`small` with five times the flow pre-training (3,000 steps: it was still improving
-    at 600), half the pose steps, and the flow term on photos kept in the pose and refining
-    stages (:class:`PhotoFlowConfig`), so that pose training on rendered sequences does not
-    undo what the photos taught."""
-    s = SMALL_RECIPE
-    flow = replace(s.flow, optim=replace(s.flow.optim, steps=5 * s.flow.optim.steps))
-    photo_flow = PhotoFlowConfig(stage=flow, weight=1.0)
-    # Half `small`'s pose steps: it starts from a better flow, and pose training on the
-    # rendered sequences is what drifts from the real photos.
-    pose_optim = replace(s.pose.optim, steps=s.pose.optim.steps // 2)
-    pose = replace(s.pose, optim=pose_optim, photo_flow=photo_flow)
-    refine = replace(s.refine, photo_flow=photo_flow)
-    return replace(s, name="small-photoflow", flow=flow, pose=pose, refine=refine)
-
-
-SMALL_PHOTOFLOW_RECIPE = _small_photoflow()
-
-#: clip frames within this many of the sequence's mean steps of each other: in practice the
-#: next frame or the one after it (see :func:`_small_near`)
-NEAR_CLIP_POSE_DISTANCE = 1.0
-
-
-def _small_near() -> Recipe:
-    """`small` with clips of nearby frames in pose training and refining.
-
-    The renderer's sequences turn 2-7 degrees a frame (median per sequence; TartanAir's
-    hospital about 1), so clips whose frames are up to 8.5 mean steps apart (the paper's
-    setting, on TartanAir) put most of their edges beyond the correlation's reach: at
-    320×240 the median true flow between consecutive clip frames is 7 feature pixels and
-    21 between the other pairs of a clip, against 2.7 and 9 with this recipe. The pose loss
-    cannot be lowered through flow the network cannot see, and in the first 100 steps the
-    network learns to predict δ ≈ 0 instead (`salientvo.eval.flow`, docs/benchmarks.md).
-    """
-    s = SMALL_RECIPE
-    pose_clip = replace(s.pose.clip, max_pose_distance=NEAR_CLIP_POSE_DISTANCE)
-    refine_clip = replace(s.refine.clip, max_pose_distance=NEAR_CLIP_POSE_DISTANCE)
-    pose = replace(s.pose, clip=pose_clip)
-    refine = replace(s.refine, clip=refine_clip)
-    return replace(s, name="small-near", pose=pose, refine=refine)
-
-
-SMALL_NEAR_RECIPE = _small_near()
-
-#: pose steps of `small-disturbed`: what one session of 2 CPU cores fits (about 3.4 s a
-#: step from the disturbed start)
-DISTURBED_POSE_STEPS = 900
-DISTURBED_REFINE_STEPS = 100
-
-
-def _small_disturbed() -> Recipe:
-    """`small` with the unroll's poses started at the disturbed ground truth
-    (:class:`PerturbedStart`) in pose training and refining, and shorter stages.
-
-    From `small`'s identity start, 100 pose steps erase the flow pre-training taught (a
-    4-pixel displacement is left at 4.9 pixels after 8 updates, against 0.31 before): the
-    network learns the clip's motion from its context and edges, which that start makes
-    predictable, and the scale alignment rewards a tiny motion in the right direction.
-    From the disturbed start the error each update must remove is random; after 200 steps
-    the same displacement ends at 0.57 pixels (docs/benchmarks.md, tenth session).
-    """
-    s = SMALL_RECIPE
-    start = PerturbedStart()
-    pose = replace(s.pose, start=start, optim=replace(s.pose.optim, steps=DISTURBED_POSE_STEPS))
-    refine = replace(
-        s.refine, start=start, optim=replace(s.refine.optim, steps=DISTURBED_REFINE_STEPS)
-    )
-    return replace(s, name="small-disturbed", pose=pose, refine=refine)
-
-
-SMALL_DISTURBED_RECIPE = _small_disturbed()
-
-#: share of the flow pre-training's edges that `small-calibrated` starts beyond reach: in
-#: the odometry about half of the edges are 4 pixels or more off (docs/benchmarks.md)
-CALIBRATED_FAR_FRACTION = 0.5
-
-
-def _small_calibrated() -> Recipe:
-    """`small-disturbed` with half of the flow pre-training's edges started beyond the
-    correlation's reach (:attr:`HomographyStageConfig.far_fraction`), so that the
-    confidence learns to reject what δ cannot correct.
-
-    With a perfect judge of its δ (confidence zeroed where δ misses the truth by more than
-    a pixel) the flow pre-training's network beats the shipped model in the odometry on
-    4 of 6 tuning sequences; with its own confidence it is 2.4 times worse: most of the
-    odometry's edges start 8 pixels or more off, and there it keeps a third of full
-    confidence (docs/benchmarks.md, eleventh session)."""
-    s = SMALL_DISTURBED_RECIPE
-    flow = replace(s.flow, far_fraction=CALIBRATED_FAR_FRACTION)
-    return replace(s, name="small-calibrated", flow=flow)
-
-
-SMALL_CALIBRATED_RECIPE = _small_calibrated()
-
-
-def _micro() -> Recipe:
-    """Minutes per stage on a CPU: for tests and the ablation."""
-    s = SMALL_RECIPE
-    network = replace(s.network, feature_dim=32, context_dim=64, encoder_width=8)
-    homography = replace(s.feature.homography, height=96, width=128, frames=3)
-    feature = replace(
-        s.feature,
-        optim=replace(s.feature.optim, steps=40, checkpoint_every=10),
-        homography=homography,
-        num_salient=16,
-        num_random=8,
-    )
-    flow = replace(
-        s.flow,
-        optim=replace(s.flow.optim, steps=20, batch_size=2, checkpoint_every=10),
-        homography=homography,
-        num_salient=16,
-        num_random=8,
-        iterations=3,
-    )
-    clip = replace(s.pose.clip, frames=6, height=96, width=128)
-    pose = replace(
-        s.pose,
-        optim=replace(s.pose.optim, steps=20, batch_size=2, checkpoint_every=5),
-        clip=clip,
-        updates=6,
-        init_frames=4,
-        num_random=16,
-        scale_switch=ScaleSwitchConfig(window=5, min_relative_decrease=0.05, max_fraction=0.5),
-        validate_every=10,
-        validation_frames=12,
-    )
-    refine = replace(
-        pose,
-        optim=replace(pose.optim, steps=10),
-        clip=replace(clip, max_pose_distance=s.refine.clip.max_pose_distance),
-        num_salient=12,
-        num_random=4,
-    )
-    return Recipe("micro", network, feature, flow, pose, refine)
-
-
-MICRO_RECIPE = _micro()
-
-
-def with_seed(recipe: Recipe, seed: int) -> Recipe:
-    """The recipe with every stage's training seed (sample order, patches, augmentation and
-    a random network's initialisation) set to ``seed``."""
-
-    def seeded(stage):
-        return replace(stage, optim=replace(stage.optim, seed=seed))
-
-    return replace(
-        recipe,
-        feature=seeded(recipe.feature),
-        flow=seeded(recipe.flow),
-        pose=seeded(recipe.pose),
-        refine=seeded(recipe.refine),
-    )
-
-
-RECIPES: dict[str, Recipe] = {
-    r.name: r
-    for r in (
-        PAPER_RECIPE,
-        SMALL_RECIPE,
-        SMALL_EXTEND_RECIPE,
-        SMALL_PRIOR_RECIPE,
-        SMALL_PHOTOFLOW_RECIPE,
-        SMALL_NEAR_RECIPE,
-        SMALL_DISTURBED_RECIPE,
-        SMALL_CALIBRATED_RECIPE,
-        MICRO_RECIPE,
-    )
-}

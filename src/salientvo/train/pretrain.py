@@ -29,7 +29,7 @@ from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.encoder import normalise_images
 from salientvo.nn.grid import feature_to_image, image_to_feature
 from salientvo.nn.network import SalientVONet
-from salientvo.train.config import HomographyStageConfig
+from salientvo.train.config import ConfidenceTarget, HomographyStageConfig, SubStage
 from salientvo.train.losses import MIN_CONFIDENCE, feature_loss, flow_nll, masked_mean
 from salientvo.train.unroll import edges_between, select_patches
 
@@ -158,7 +158,7 @@ def _flow_term(
         mask = torch.ones_like(visible)
     else:
         mask = visible
-    if config.confidence_target == "nll":
+    if config.confidence_target is ConfidenceTarget.NLL:
         return masked_mean(flow_nll(delta_true, delta, weight), mask)
     # the NLL's gradient for δ (w held fixed), and the confidence's own target
     nll = flow_nll(delta_true, delta, weight.detach())
@@ -208,7 +208,7 @@ def pretrain_loss(
     """The loss of one sample: L_F (feature sub-stage) or eq. 8 (flow sub-stage)."""
     device = next(model.parameters()).device
     images = sample.images.to(device) * PIXEL_MAX
-    flow_stage = config.sub_stage == "flow"
+    flow_stage = config.sub_stage is SubStage.FLOW
     fmap = model.fnet(normalise_images(images))
     selection = select_patches(
         fmap,
@@ -238,6 +238,6 @@ def trained_parameters(
 ) -> list[torch.nn.Parameter]:
     """Feature sub-stage: the matching encoder only (L_F depends on nothing else); flow
     sub-stage: every parameter."""
-    if config.sub_stage == "feature":
+    if config.sub_stage is SubStage.FEATURE:
         return list(model.fnet.parameters())
     return list(model.parameters())

@@ -35,7 +35,7 @@ from salientvo.train.clips import (
     resize_with_intrinsics,
     sample_clip_frames,
 )
-from salientvo.train.config import HomographyStageConfig, PoseStageConfig, Recipe
+from salientvo.train.config import HomographyStageConfig, PoseStageConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import (
     CHECKPOINT_DIR,
@@ -47,6 +47,7 @@ from salientvo.train.loop import (
 )
 from salientvo.train.losses import ScaleMode
 from salientvo.train.pretrain import pretrain_loss, trained_parameters
+from salientvo.train.recipes import Recipe
 from salientvo.train.unroll import pose_unroll_loss
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import VisualOdometry

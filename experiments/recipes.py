@@ -1,0 +1,153 @@
+"""Experimental training recipes: variants of ``small`` that were tried and not shipped.
+
+Each is derived from a maintained recipe (:mod:`salientvo.train.recipes`) with
+:func:`dataclasses.replace`; the records of what they gave are in docs/experiments/. They
+are not in ``salientvo train --recipe``: run one with ``experiments/train_experimental.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from salientvo.train.config import PerturbedStart, PhotoFlowConfig
+from salientvo.train.recipes import SMALL_RECIPE, Recipe
+from salientvo.vo.config import CPU_PRESET
+
+
+def _small_extend() -> Recipe:
+    """A second `small` pose stage, started from a finished one (``--init``) on a larger
+    set of sequences: half the peak learning rate, half the steps. Its other stages are
+    `small`'s."""
+    s = SMALL_RECIPE
+    pose = replace(
+        s.pose,
+        optim=replace(s.pose.optim, steps=s.pose.optim.steps // 2, lr=s.pose.optim.lr / 2),
+    )
+    return replace(s, name="small-extend", pose=pose)
+
+
+SMALL_EXTEND_RECIPE = _small_extend()
+
+
+def _small_prior() -> Recipe:
+    """`small-extend` with the unroll's new frames started at the CPU odometry preset's
+    motion-model prediction (its damping factors) instead of the previous pose: training
+    sees the initial errors the odometry has at inference. Refining likewise."""
+    s = SMALL_EXTEND_RECIPE
+    prior = {
+        "translation_damping": CPU_PRESET.translation_damping,
+        "rotation_damping": CPU_PRESET.rotation_damping,
+    }
+    pose, refine = replace(s.pose, **prior), replace(s.refine, **prior)
+    return replace(s, name="small-prior", pose=pose, refine=refine)
+
+
+SMALL_PRIOR_RECIPE = _small_prior()
+
+
+def _small_photoflow() -> Recipe:
+    """`small` with five times the flow pre-training (3,000 steps: it was still improving
+    at 600), half the pose steps, and the flow term on photos kept in the pose and refining
+    stages (:class:`PhotoFlowConfig`), so that pose training on rendered sequences does not
+    undo what the photos taught."""
+    s = SMALL_RECIPE
+    flow = replace(s.flow, optim=replace(s.flow.optim, steps=5 * s.flow.optim.steps))
+    photo_flow = PhotoFlowConfig(stage=flow, weight=1.0)
+    # Half `small`'s pose steps: it starts from a better flow, and pose training on the
+    # rendered sequences is what drifts from the real photos.
+    pose_optim = replace(s.pose.optim, steps=s.pose.optim.steps // 2)
+    pose = replace(s.pose, optim=pose_optim, photo_flow=photo_flow)
+    refine = replace(s.refine, photo_flow=photo_flow)
+    return replace(s, name="small-photoflow", flow=flow, pose=pose, refine=refine)
+
+
+SMALL_PHOTOFLOW_RECIPE = _small_photoflow()
+
+#: clip frames within this many of the sequence's mean steps of each other: in practice the
+#: next frame or the one after it (see :func:`_small_near`)
+NEAR_CLIP_POSE_DISTANCE = 1.0
+
+
+def _small_near() -> Recipe:
+    """`small` with clips of nearby frames in pose training and refining.
+
+    The renderer's sequences turn 2-7 degrees a frame (median per sequence; TartanAir's
+    hospital about 1), so clips whose frames are up to 8.5 mean steps apart (the paper's
+    setting, on TartanAir) put most of their edges beyond the correlation's reach: at
+    320×240 the median true flow between consecutive clip frames is 7 feature pixels and
+    21 between the other pairs of a clip, against 2.7 and 9 with this recipe. The pose loss
+    cannot be lowered through flow the network cannot see, and in the first 100 steps the
+    network learns to predict δ ≈ 0 instead (`salientvo.eval.flow`, docs/benchmarks.md).
+    """
+    s = SMALL_RECIPE
+    pose_clip = replace(s.pose.clip, max_pose_distance=NEAR_CLIP_POSE_DISTANCE)
+    refine_clip = replace(s.refine.clip, max_pose_distance=NEAR_CLIP_POSE_DISTANCE)
+    pose = replace(s.pose, clip=pose_clip)
+    refine = replace(s.refine, clip=refine_clip)
+    return replace(s, name="small-near", pose=pose, refine=refine)
+
+
+SMALL_NEAR_RECIPE = _small_near()
+
+#: pose steps of `small-disturbed`: what one session of 2 CPU cores fits (about 3.4 s a
+#: step from the disturbed start)
+DISTURBED_POSE_STEPS = 900
+DISTURBED_REFINE_STEPS = 100
+
+
+def _small_disturbed() -> Recipe:
+    """`small` with the unroll's poses started at the disturbed ground truth
+    (:class:`PerturbedStart`) in pose training and refining, and shorter stages.
+
+    From `small`'s identity start, 100 pose steps erase the flow pre-training taught (a
+    4-pixel displacement is left at 4.9 pixels after 8 updates, against 0.31 before): the
+    network learns the clip's motion from its context and edges, which that start makes
+    predictable, and the scale alignment rewards a tiny motion in the right direction.
+    From the disturbed start the error each update must remove is random; after 200 steps
+    the same displacement ends at 0.57 pixels (docs/benchmarks.md, tenth session).
+    """
+    s = SMALL_RECIPE
+    start = PerturbedStart()
+    pose = replace(s.pose, start=start, optim=replace(s.pose.optim, steps=DISTURBED_POSE_STEPS))
+    refine = replace(
+        s.refine, start=start, optim=replace(s.refine.optim, steps=DISTURBED_REFINE_STEPS)
+    )
+    return replace(s, name="small-disturbed", pose=pose, refine=refine)
+
+
+SMALL_DISTURBED_RECIPE = _small_disturbed()
+
+#: share of the flow pre-training's edges that `small-calibrated` starts beyond reach: in
+#: the odometry about half of the edges are 4 pixels or more off (docs/benchmarks.md)
+CALIBRATED_FAR_FRACTION = 0.5
+
+
+def _small_calibrated() -> Recipe:
+    """`small-disturbed` with half of the flow pre-training's edges started beyond the
+    correlation's reach (:attr:`HomographyStageConfig.far_fraction`), so that the
+    confidence learns to reject what δ cannot correct.
+
+    With a perfect judge of its δ (confidence zeroed where δ misses the truth by more than
+    a pixel) the flow pre-training's network beats the shipped model in the odometry on
+    4 of 6 tuning sequences; with its own confidence it is 2.4 times worse: most of the
+    odometry's edges start 8 pixels or more off, and there it keeps a third of full
+    confidence (docs/benchmarks.md, eleventh session)."""
+    s = SMALL_DISTURBED_RECIPE
+    flow = replace(s.flow, far_fraction=CALIBRATED_FAR_FRACTION)
+    return replace(s, name="small-calibrated", flow=flow)
+
+
+SMALL_CALIBRATED_RECIPE = _small_calibrated()
+
+
+EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
+    r.name: r
+    for r in (
+        SMALL_EXTEND_RECIPE,
+        SMALL_PRIOR_RECIPE,
+        SMALL_PHOTOFLOW_RECIPE,
+        SMALL_NEAR_RECIPE,
+        SMALL_DISTURBED_RECIPE,
+        SMALL_CALIBRATED_RECIPE,
+    )
+}
