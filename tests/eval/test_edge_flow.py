@@ -21,10 +21,10 @@ from salientvo.eval.edge_flow import (
     separation_auc,
     summarise,
 )
+from salientvo.eval.oracle import FlowOracle
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowRequest
-from tests.vo.oracle import FlowOracle
 
 FRAMES = 24
 CONFIG = replace(CPU_PRESET, patches_per_frame=24)

@@ -14,12 +14,12 @@ from salientvo.data.synthetic.motion import MotionConfig, MotionKind
 from salientvo.data.synthetic.scene import SceneFamily
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
+from salientvo.eval.oracle import FlowOracle
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import TrackingStatus, VisualOdometry
-from tests.vo.oracle import FlowOracle
 
 #: the bar: ATE (Sim(3)-aligned) below this fraction of the path length
 ATE_FRACTION = 0.005
