@@ -11,7 +11,7 @@ Finished training runs and evaluations are reused. The layout under ``--out`` is
 ``runs/-/{pose,refine}`` (without), so runs trained elsewhere with the same recipe and data
 can be linked in.
 
-    PYTHONPATH=. python benchmarks/ablation.py --photos PHOTOS --train SEQS --val SEQS \
+    python benchmarks/ablation.py --photos PHOTOS --train SEQS --val SEQS \
         [--test SEQS] [--recipe micro] [--trials 1] [--skip-training] [--out out/ablation]
 """
 
@@ -22,8 +22,7 @@ import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from tests.helpers import SEQUENCES
-
+from _common import SEQUENCES
 from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
 from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.train.config import RECIPES

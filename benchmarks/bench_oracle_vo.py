@@ -1,12 +1,12 @@
 """Accuracy of the odometry's geometry with a flow oracle in place of the network.
 
-    PYTHONPATH=. python benchmarks/bench_oracle_vo.py [--reach PX] [--noise PX] [--preset JSON]
+    python benchmarks/bench_oracle_vo.py [--reach PX] [--noise PX] [--preset JSON]
 
 For each (scene, motion), a seeded 100-frame synthetic sequence at 320×240 is tracked with
-the CPU preset, the network replaced by the test suite's flow oracle (true reprojections
-from the rendered depth and poses, Σ = 0 where occluded). Prints the ATE after Sim(3)
-alignment, as metres and as a fraction of the path length, and the mean rotation error
-over 5 frames (rotation RPE) against the mean rotation over 5 frames.
+the CPU preset, the network replaced by the flow oracle of :mod:`salientvo.eval.oracle`
+(true reprojections from the rendered depth and poses, Σ = 0 where occluded). Prints the
+ATE after Sim(3) alignment, as metres and as a fraction of the path length, and the mean
+rotation error over 5 frames (rotation RPE) against the mean rotation over 5 frames.
 
 ``--reach PX`` limits the oracle to true reprojections within PX feature pixels of the
 current ones (beyond: δ = 0, Σ = 0), as a network's correlation window limits it;
@@ -25,12 +25,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-from tests.vo.oracle import FlowOracle
 
 from salientvo.data.synthetic.effects import LIGHTS_PRESET, EffectsConfig
 from salientvo.data.synthetic.motion import MotionConfig
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
+from salientvo.eval.oracle import FlowOracle
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import absolute_trajectory_error, relative_pose_error
 from salientvo.geometry.trajectory import Trajectory

@@ -7,15 +7,11 @@ pypose is not a dependency of salientvo; install it beside it to run this script
 
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Callable
 
 import torch
-
-try:
-    import pypose as pp
-except ImportError as exc:
-    raise SystemExit(f"pypose is needed for this comparison: {exc}") from None
 
 from salientvo.geometry.lie import SE3
 
@@ -30,7 +26,7 @@ def microseconds(f: Callable[[], object]) -> float:
     return (time.perf_counter() - tic) / REPEATS * 1e6
 
 
-def speed(n: int) -> None:
+def speed(pp, n: int) -> None:
     xi = torch.randn(n, 6)
     ours, theirs = SE3.exp(xi), pp.se3(xi).Exp()
     rows = {
@@ -42,7 +38,7 @@ def speed(n: int) -> None:
         print(f"| {name} | {n} | {microseconds(a):.0f} | {microseconds(b):.0f} |")
 
 
-def accuracy(angle: float) -> None:
+def accuracy(pp, angle: float) -> None:
     xi = torch.randn(1000, 6, dtype=torch.float64)
     xi[:, 3:] = torch.nn.functional.normalize(xi[:, 3:], dim=-1) * angle
     ours = (SE3.exp(xi).log() - xi).abs().max().item()
@@ -51,14 +47,19 @@ def accuracy(angle: float) -> None:
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
+    try:
+        import pypose as pp
+    except ImportError as exc:
+        raise SystemExit(f"pypose is needed for this comparison: {exc}") from None
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, pypose {pp.__version__}, {torch.get_num_threads()} threads")
     print("| op | batch | salientvo µs | pypose µs |\n|---|---|---|---|")
     for n in (100, 6000):
-        speed(n)
+        speed(pp, n)
     print("\n| angle (rad) | max abs error of log(exp(xi)), salientvo | pypose |\n|---|---|---|")
     for angle in (1e-9, 1e-4, 3.1):
-        accuracy(angle)
+        accuracy(pp, angle)
 
 
 if __name__ == "__main__":

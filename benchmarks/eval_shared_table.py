@@ -9,6 +9,7 @@ that succeeded, fraction of frames posed, runtime per frame.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -45,10 +46,9 @@ def rows(out: Path) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 1:
-        print(__doc__.strip(), file=sys.stderr)
-        return 2
-    out = Path(argv[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out", type=Path, help="the OUT_DIR of benchmarks/eval_shared.sh")
+    out = parser.parse_args(argv).out
     found = rows(out)
     if not found:
         print(f"eval_shared_table.py: no results.json under {out}/*/*/", file=sys.stderr)

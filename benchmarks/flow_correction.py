@@ -1,6 +1,6 @@
 """How far networks correct displaced reprojections, without the bundle adjustment.
 
-    PYTHONPATH=. python benchmarks/flow_correction.py [WEIGHTS ...] [--root DIR]
+    python benchmarks/flow_correction.py [WEIGHTS ...] [--root DIR]
         [--patches 64] [--pairs 4] [--gap 1] [--offsets 0 1 2 4] [--out out/flow_correction]
 
 For each weights file ("shipped" or no argument: the shipped CPU model), the code of
@@ -8,7 +8,7 @@ For each weights file ("shipped" or no argument: the shipped CPU model), the cod
 each patch the network selects starts at its true reprojection displaced by 0, 1, 2 or 4
 (``--offsets``) feature pixels and runs 8 updates (δ applied, hidden state carried).
 Printed: the median distance to the truth after each update. Sequences: ``--root``
-(TartanAir layout with depth maps), else the motion-model sweep's tuning set, rendered
+(TartanAir layout with depth maps), else the synthetic tuning set, rendered
 here (`salientvo synth --sequences 12 --seed 4 --frames 60 --size 320x240`, photos from
 ../shared/data/photos where present), which no training or validation set of the shipped
 model uses.
@@ -21,29 +21,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-from benchmarks.motion_model_sweep import TUNING_FRAMES, TUNING_SEED, TUNING_SEQUENCES
 
-from salientvo.cli.synth import DEFAULT_PHOTOS
-from salientvo.data.sequence import ImageSequence
-from salientvo.data.synthetic.sequence import SynthConfig, render_dataset
-from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
+from _common import benchmark_sequences
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
-
-
-def tuning_sequences(out: Path) -> list[ImageSequence]:
-    """The motion-model sweep's tuning set, rendered into ``out``."""
-    photos = str(DEFAULT_PHOTOS.resolve()) if DEFAULT_PHOTOS.is_dir() else None
-    base = SynthConfig(frames=TUNING_FRAMES, seed=TUNING_SEED, width=320, height=240, photos=photos)
-    return [read_tartanair(r.path) for r in render_dataset(TUNING_SEQUENCES, base, out)]
-
-
-def benchmark_sequences(root: Path | None, out: Path) -> list[ImageSequence]:
-    """The TartanAir-layout sequences under ``root``, else the tuning set rendered into ``out``."""
-    if root is None:
-        return tuning_sequences(out)
-    return [read_tartanair(p) for p in find_tartanair_sequences(root)]
 
 
 def main() -> None:

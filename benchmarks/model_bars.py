@@ -1,4 +1,4 @@
-"""The shipped model against the bars of issue #6, on data it never saw.
+"""The shipped model against its bars, on data it never saw.
 
 * tartanair_hospital_p000 (189 frames, resized to 320x240): ATE <= 0.34 m, 189/189 poses
 * kitti_odometry_06_first51 (51 frames, resized to 612x184): ATE <= 0.08 m, 51/51
@@ -8,7 +8,7 @@
 
 Every figure is an ATE RMSE after Sim(3) alignment (the evaluation code of `salientvo eval`).
 
-    PYTHONPATH=. python benchmarks/model_bars.py [--weights FILE] [--trials N] [--out DIR]
+    python benchmarks/model_bars.py [--weights FILE] [--trials N] [--out DIR]
         [--patch-lifetime N] [--image-margin PX]
 
 (the last two replace the CPU preset's settings, as in `salientvo eval`)
@@ -21,8 +21,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-from tests.helpers import SEQUENCES
 
+from _common import SEQUENCES
 from salientvo.cli.demo import demo_config
 from salientvo.data.synthetic.effects import EffectsConfig
 from salientvo.data.synthetic.sequence import render_sequence

@@ -7,14 +7,16 @@ the least-squares fit of the ground-truth positions by a + b·t (t the frame ind
 that is below an estimate's ATE, the estimate is worse than knowing only that the camera
 moves straight at a constant speed.
 
-    PYTHONPATH=. python benchmarks/straight_line_floor.py
+    python benchmarks/straight_line_floor.py
 """
 
 from __future__ import annotations
 
-import numpy as np
-from tests.helpers import SEQUENCES
+import argparse
 
+import numpy as np
+
+from _common import SEQUENCES
 from salientvo.eval.datasets import Dataset, find_sequences
 
 CASES = [
@@ -33,6 +35,7 @@ def straight_line_ate(positions: np.ndarray) -> float:
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     print("| sequence | path (m) | best straight line, constant speed: ATE (m) |")
     print("|---|---|---|")
     for name, dataset, folder in CASES:

@@ -6,9 +6,9 @@ the end (means over the first and last 10 % of steps), validation ATE.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import math
-import sys
 from pathlib import Path
 
 
@@ -46,10 +46,13 @@ COLUMNS = (
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path, nargs="+", help="run folders with a metrics.csv")
+    args = parser.parse_args()
     print("| " + " | ".join(COLUMNS) + " |")
     print("|---|---|---|---|---|---|")
-    for arg in sys.argv[1:]:
-        print(summarise(Path(arg)))
+    for run in args.runs:
+        print(summarise(run))
 
 
 if __name__ == "__main__":
