@@ -1,6 +1,6 @@
 """The motion model's damping (CPU preset, shipped model) on a synthetic tuning set.
 
-    PYTHONPATH=. python benchmarks/motion_model_sweep.py [--weights FILE] [--trials 3]
+    python experiments/motion_model_sweep.py [--weights FILE] [--trials 3]
                                                          [--out out/motion_model_sweep]
 
 The tuning set is rendered here, as `salientvo synth --sequences 12 --seed 4 --frames 60
@@ -20,14 +20,9 @@ import argparse
 import math
 from pathlib import Path
 
-from salientvo.cli.synth import DEFAULT_PHOTOS
-from salientvo.data.synthetic.sequence import SynthConfig, render_dataset
-from salientvo.data.tartanair import read_tartanair
+from _common import tuning_sequences
 from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
 
-TUNING_SEED = 4
-TUNING_SEQUENCES = 12
-TUNING_FRAMES = 60
 #: (translation, rotation) damping; the first is the reference (DPVO's)
 VARIANTS = ((0.5, 0.5), (0.7, 0.7), (0.9, 0.9), (0.9, 0.5), (1.0, 0.5))
 
@@ -50,10 +45,7 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=3)
     parser.add_argument("--out", type=Path, default=Path("out/motion_model_sweep"))
     args = parser.parse_args()
-    photos = str(DEFAULT_PHOTOS.resolve()) if DEFAULT_PHOTOS.is_dir() else None
-    base = SynthConfig(frames=TUNING_FRAMES, seed=TUNING_SEED, width=320, height=240, photos=photos)
-    rendered = render_dataset(TUNING_SEQUENCES, base, args.out / "tuning")
-    sequences = [read_tartanair(r.path) for r in rendered]
+    sequences = tuning_sequences(args.out / "tuning")
     results = {d: _mean_ates(args.weights, args.trials, d, sequences, args.out) for d in VARIANTS}
     reference = results[VARIANTS[0]]
     names = sorted(reference)

@@ -3,7 +3,7 @@ to a neighbour below ``FLAT_STEP``) of the building finishes against the other s
 textures (the photos of ../shared/data/photos when present, else the bundled images), and
 the procedural ones.
 
-    PYTHONPATH=. python benchmarks/texture_flatness.py [--photos DIR] [--seed N]
+    python experiments/texture_flatness.py [--photos DIR] [--seed N]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Does pose training keep the flow pre-training taught? Short pose runs, measured as they go.
 
-    PYTHONPATH=. python benchmarks/pose_flow_retention.py --init FLOW_WEIGHTS --data TRAIN_DIR
+    python experiments/pose_flow_retention.py --init FLOW_WEIGHTS --data TRAIN_DIR
         [--variant identity|scale10|disturbed|spread|tracked] [--steps 200] [--every 50]
         [--tuning DIR] [--edges NAME ...] [--out out/pose_flow_retention]
 
@@ -8,7 +8,7 @@ A `small` pose stage (its full one-cycle schedule, so the first steps see the le
 the real run does) is run for ``--steps`` steps from ``--init`` (the flow pre-training's
 weights), in chunks of ``--every``; after each chunk its weights go through
 :mod:`salientvo.eval.flow` on the tuning set (``--tuning``, TartanAir layout with depth;
-else rendered as in benchmarks/flow_correction.py): the median distance to the truth after
+else the synthetic tuning set of experiments/_common.py): the median distance to the truth after
 8 updates from displacements of 1, 2, 4 and 8 feature pixels. Variants of the pose stage:
 ``identity`` is `small`'s (DPVO's start); ``scale10`` clamps the alignment's scale at 10
 (DPVO's clamp) instead of 100; ``disturbed`` starts from the disturbed ground truth
@@ -26,8 +26,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-from benchmarks.flow_correction import benchmark_sequences
 
+from _common import benchmark_sequences
 from salientvo.eval.edge_flow import audit_edges
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
 from salientvo.train.config import SMALL_RECIPE, PerturbedStart, PoseStageConfig

@@ -1,11 +1,12 @@
 """Which part limits the CPU odometry: the same runs with one part replaced or changed.
 
-    PYTHONPATH=. python benchmarks/odometry_interventions.py [--weights FILE]
+    python experiments/odometry_interventions.py [--weights FILE]
         [--dataset tartanair --root ROOT] [--resize W H] [--trials 3]
         [--variants none delta-gain:2 true-init true-rotation feature-gate:0.8]
         [--out out/odometry_interventions]
 
-Without ``--root`` the motion-model sweep's 12-sequence tuning set is rendered and used.
+Without ``--root`` the 12-sequence synthetic tuning set (experiments/_common.py) is
+rendered and used.
 Every sequence is tracked ``--trials`` times (trial = the odometry's seed) with the CPU
 preset and the same frame preparation as `salientvo eval`; printed per variant: the mean
 ATE (Sim(3)) per sequence, the geometric mean of its ratio to the first variant's and on
@@ -37,9 +38,8 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from benchmarks.bench_oracle_vo import rotation_rpe_deg
-from benchmarks.flow_correction import benchmark_sequences
 
+from _common import benchmark_sequences, rotation_rpe_deg
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
 from salientvo.data.transform import ResizeCrop

@@ -1,6 +1,6 @@
 """A network's flow on the odometry's own edges, against the rendered truth.
 
-    PYTHONPATH=. python benchmarks/vo_edge_flow.py [WEIGHTS ...] [--root DIR]
+    python experiments/vo_edge_flow.py [WEIGHTS ...] [--root DIR]
         [--sequences NAME ...] [--updates-per-frame N] [--patch-lifetime N] [--image-margin PX]
         [--intervene none|true-delta|true-gate|true-visibility|true-delta-visibility]
         [--out out/vo_edge_flow]
@@ -12,8 +12,8 @@ usual and also compared with the true reprojection (rendered depth, true poses).
 per weights: by the residual an edge has before an update, the share of edges there, the
 median residual before and after the network's δ, the median |δ| and the mean confidence;
 then edges that were already within 1 px, by age (the how-many-th update of the edge).
-Sequences: ``--root`` (TartanAir layout with depth), else the motion-model sweep's tuning set
-rendered here (see benchmarks/flow_correction.py); ``--sequences`` keeps only those names.
+Sequences: ``--root`` (TartanAir layout with depth), else the synthetic tuning set
+rendered here (experiments/_common.py); ``--sequences`` keeps only those names.
 Also printed: the odometry's ATE per sequence (Sim(3)-aligned). ``--updates-per-frame``,
 ``--patch-lifetime`` and ``--image-margin`` (the BA's ``image_margin_px``: edges reprojected
 further outside the 1/4-resolution image are left out) change those settings of the CPU
@@ -36,8 +36,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-from benchmarks.flow_correction import benchmark_sequences
 
+from _common import benchmark_sequences
 from salientvo.eval.edge_flow import INTERVENTIONS, audit_edges
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry

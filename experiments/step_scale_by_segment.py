@@ -1,6 +1,6 @@
 """How the estimated motion's scale changes along the trajectory, from an eval folder.
 
-    PYTHONPATH=. python benchmarks/step_scale_by_segment.py RESULTS [--edges 0,5,10,20,40]
+    python experiments/step_scale_by_segment.py RESULTS [--edges 0,5,10,20,40]
                                                             [--drop-first K]
 
 RESULTS is a `salientvo eval` (or `benchmarks/model_bars.py` per-sequence) results folder.

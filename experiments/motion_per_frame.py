@@ -1,6 +1,6 @@
 """How far cameras move between frames: rendered training sequences against real ones.
 
-    PYTHONPATH=. python benchmarks/motion_per_frame.py ROOT [ROOT ...] [--shared]
+    python experiments/motion_per_frame.py ROOT [ROOT ...] [--shared]
 
 For every TartanAir-layout sequence with poses under each ROOT (and with ``--shared``, the
 shared real sequences of ../shared/data/sequences whose ground truth has one pose per
@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from _common import SEQUENCES
 from salientvo.data.sequence import ImageSequence
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.nn.config import FEATURE_STRIDE
 
-SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "sequences"
 SHARED_SEQUENCES = (
     (Dataset.TARTANAIR, "tartanair_hospital_p000"),
     (Dataset.KITTI, "kitti_odometry_06_first51/sequences/06"),
@@ -51,8 +51,8 @@ def main() -> None:
     sequences = [read_tartanair(p) for root in args.roots for p in find_tartanair_sequences(root)]
     if args.shared:
         for dataset, name in SHARED_SEQUENCES:
-            if (SHARED / name).is_dir():
-                sequences += find_sequences(dataset, SHARED / name)
+            if (SEQUENCES / name).is_dir():
+                sequences += find_sequences(dataset, SEQUENCES / name)
     if not sequences:
         raise SystemExit("no sequences with poses found")
     print(

@@ -1,6 +1,6 @@
 """What the pose unroll's loss rewards: a network's δ against none, from either start.
 
-    PYTHONPATH=. python benchmarks/unroll_probe.py [WEIGHTS ...] [--root DIR] [--clips 12]
+    python experiments/unroll_probe.py [WEIGHTS ...] [--root DIR] [--clips 12]
         [--max-pose-distance 8.5] [--out out/unroll_probe]
 
 For each weights file ("shipped" or no argument: the shipped CPU model), the unroll of
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from benchmarks.flow_correction import benchmark_sequences
 
+from _common import benchmark_sequences
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.update import UpdateOutput
 from salientvo.train.clips import load_clip, pose_distance_matrix, sample_clip_frames

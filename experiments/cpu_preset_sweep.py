@@ -1,7 +1,7 @@
 """Accuracy of candidate CPU-preset graphs (patches per frame, lifetime, window) with the
 shipped model: ATE after Sim(3) alignment, one trial, the code of `salientvo eval`.
 
-    PYTHONPATH=. python benchmarks/cpu_preset_sweep.py --val HELD_OUT_DIR [--out DIR]
+    python experiments/cpu_preset_sweep.py --val HELD_OUT_DIR [--out DIR]
 
 Sequences: tartanair_hospital_p000 at 320×240 and KITTI 06 (first 51 frames) at 612×184
 from ../shared/data/sequences, and the held-out synthetic sequences of the shipped model.
@@ -15,8 +15,7 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
-from tests.helpers import SEQUENCES
-
+from _common import SEQUENCES
 from salientvo.eval.benchmark import EvalConfig, run_benchmark, score_results
 from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.train.clips import read_training_sequences
