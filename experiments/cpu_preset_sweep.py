@@ -5,7 +5,7 @@ shipped model: ATE after Sim(3) alignment, one trial, the code of `salientvo eva
 
 Sequences: tartanair_hospital_p000 at 320×240 and KITTI 06 (first 51 frames) at 612×184
 from ../shared/data/sequences, and the held-out synthetic sequences of the shipped model.
-Prints one markdown table (the "CPU preset" table of docs/benchmarks.md). The variants
+Prints one markdown table (the patch-count table of docs/experiments/cpu-preset.md). The variants
 are registered as extra presets of this process only (a benchmark, not the library).
 """
 
