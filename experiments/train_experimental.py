@@ -12,7 +12,6 @@ import argparse
 import sys
 
 from recipes import EXPERIMENTAL_RECIPES
-
 from salientvo.cli import train
 from salientvo.train.recipes import RECIPES
 

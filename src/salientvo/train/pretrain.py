@@ -24,14 +24,14 @@ import torch
 import torch.nn.functional as F
 
 from salientvo.data.homography import HomographySample, apply_homography
-from salientvo.geometry.reprojection import patch_offsets
+from salientvo.geometry.reprojection import Edges, patch_offsets
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.encoder import normalise_images
 from salientvo.nn.grid import feature_to_image, image_to_feature
 from salientvo.nn.network import SalientVONet
 from salientvo.train.config import ConfidenceTarget, HomographyStageConfig, SubStage
 from salientvo.train.losses import MIN_CONFIDENCE, feature_loss, flow_nll, masked_mean
-from salientvo.train.unroll import edges_between, select_patches
+from salientvo.train.unroll import select_patches
 
 PIXEL_MAX = 255.0
 
@@ -89,6 +89,18 @@ def _features_loss(
     return masked_mean(loss, mask & salient), masked_mean(loss, mask & ~salient)
 
 
+def pair_edges(N: int, M: int, device: torch.device) -> Edges:
+    """Edges from each of the M patches of every one of N frames to every other frame
+    (frame pairs i ≠ j in row-major order, patches in order; patch index = i · M + k)."""
+    frames = torch.arange(N, device=device)
+    i, j = torch.meshgrid(frames, frames, indexing="ij")
+    i, j = i.reshape(-1), j.reshape(-1)
+    i, j = i[i != j], j[i != j]
+    source = i.repeat_interleave(M)
+    patch = source * M + torch.arange(M, device=device).repeat(i.numel())
+    return Edges(source=source, target=j.repeat_interleave(M), patch=patch)
+
+
 def _flow_loss(
     model: SalientVONet,
     sample: HomographySample,
@@ -106,8 +118,8 @@ def _flow_loss(
     patches = patch_features(fmap, frame, flat_centres, net.patch_radius)
     context = patch_features(cmap, frame, flat_centres, 0)[:, :, 0, 0]
     pyramid = feature_pyramid(fmap, net.corr_levels)
-    frames = torch.arange(N, device=device)
-    source, target, patch = edges_between(frames, frames, M, device, include_self=False)
+    edges = pair_edges(N, M, device)
+    source, target, patch = edges.source, edges.target, edges.patch
     offsets = patch_offsets(net.patch_radius, flat_centres.dtype, device)
     P = net.patch_size
     true_coords = torch.empty(source.shape[0], P * P, 2, device=device)

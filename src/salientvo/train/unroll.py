@@ -67,26 +67,6 @@ class UnrollLoss:
         }
 
 
-def edges_between(
-    sources: torch.Tensor,
-    targets: torch.Tensor,
-    M: int,
-    device: torch.device,
-    include_self: bool = True,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(source, target, patch) edges from every one of the M patches of each ``sources``
-    frame to every ``targets`` frame (patch index = frame · M + k)."""
-    i, j = torch.meshgrid(sources, targets, indexing="ij")
-    i, j = i.reshape(-1), j.reshape(-1)
-    if not include_self:
-        i, j = i[i != j], j[i != j]
-    k = torch.arange(M, device=device)
-    source = i.repeat_interleave(M)
-    target = j.repeat_interleave(M)
-    patch = source * M + k.repeat(i.numel())
-    return source, target, patch
-
-
 def select_patches(
     fmap: torch.Tensor,
     num_salient: int,

@@ -1,11 +1,12 @@
 """Which part limits the CPU odometry: the same runs with one part replaced or changed.
 
-    PYTHONPATH=. python benchmarks/odometry_interventions.py [--weights FILE]
+    python experiments/odometry_interventions.py [--weights FILE]
         [--dataset tartanair --root ROOT] [--resize W H] [--trials 3]
         [--variants none delta-gain:2 true-init true-rotation feature-gate:0.8]
         [--out out/odometry_interventions]
 
-Without ``--root`` the motion-model sweep's 12-sequence tuning set is rendered and used.
+Without ``--root`` the 12-sequence synthetic tuning set (experiments/_common.py) is
+rendered and used.
 Every sequence is tracked ``--trials`` times (trial = the odometry's seed) with the CPU
 preset and the same frame preparation as `salientvo eval`; printed per variant: the mean
 ATE (Sim(3)) per sequence, the geometric mean of its ratio to the first variant's and on
@@ -32,14 +33,14 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from benchmarks.bench_oracle_vo import rotation_rpe_deg
-from benchmarks.flow_correction import benchmark_sequences
 
+from _common import benchmark_sequences, rotation_rpe_deg
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
 from salientvo.data.transform import ResizeCrop
@@ -49,7 +50,9 @@ from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.nn.correlation import ZERO_BORDER
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
-from salientvo.vo.odometry import INITIAL_INV_DEPTH_MAX, VisualOdometry
+from salientvo.vo.graph import INITIAL_INV_DEPTH_MAX, PatchGraph
+from salientvo.vo.motion import DampedVelocityPrior
+from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowRequest, NetworkPredictor
 
 TRUE_INIT_STEP_PARALLAX_PX = 2.0
@@ -129,53 +132,74 @@ class InterventionPredictor:
         return out
 
 
-class InterventionOdometry(VisualOdometry):
-    """The odometry with the truth put in at one place (see the ``true-*`` variants); frame
-    ids are the sequence's frame indices."""
+class TruePosePrior:
+    """The odometry's pose prior with the truth put in (``true-rotation`` and
+    ``true-direction``); frame ids are the sequence's frame indices."""
 
-    def __init__(self, predictor, config, variant: Variant, truth: SE3) -> None:
-        super().__init__(predictor, config)
+    def __init__(self, inner: DampedVelocityPrior, variant: Variant, truth: SE3) -> None:
+        self.inner = inner
         self.variant = variant
         self.truth = SE3(truth.data.to(torch.float64))
-        self.init_set = False
 
-    def _predicted_pose(self, timestamp: float) -> torch.Tensor:
-        pose = super()._predicted_pose(timestamp)
-        if self.variant.kind not in ("true-rotation", "true-direction") or len(self.graph) == 0:
-            return pose
-        newest = SE3(self.graph.poses[-1])
-        true_motion = self.truth[self.graph.frame_ids[-1]].inv().compose(self.truth[self.count - 1])
+    def __call__(self, graph: PatchGraph, frame_id: int, timestamp: float) -> torch.Tensor:
+        pose = self.inner(graph, frame_id, timestamp)
+        newest = SE3(graph.poses[-1])
+        true_motion = self.truth[graph.frame_ids[-1]].inv().compose(self.truth[frame_id])
         motion = newest.inv().compose(SE3(pose))
         translation = motion.translation
         if self.variant.kind == "true-direction":
             direction = true_motion.translation / true_motion.translation.norm().clamp_min(1e-12)
-            translation = translation.norm() * direction.to(self.dtype)
-        rotated = torch.cat([translation, true_motion.quaternion.to(self.dtype)])
+            translation = translation.norm() * direction.to(pose.dtype)
+        rotated = torch.cat([translation, true_motion.quaternion.to(pose.dtype)])
         return newest.compose(SE3(rotated)).data
 
-    def _update(self) -> None:
-        if self.variant.kind == "true-init" and not self.initialised and not self.init_set:
-            self.init_set = True
-            self._set_true_window()
-        super()._update()
 
-    def _set_true_window(self) -> None:
-        g = self.graph
-        T = self.truth[torch.tensor(g.frame_ids)]
+def true_window(truth: SE3) -> Callable[[PatchGraph], None]:
+    """``true-init``: the initialisation window's poses set to the truth (see the module
+    docstring) right before its updates."""
+    truth = SE3(truth.data.to(torch.float64))
+
+    def set_window(graph: PatchGraph) -> None:
+        T = truth[torch.tensor(graph.frame_ids)]
         relative = T[:1].inv().compose(T)
         t = relative.translation
         step = (t[1:] - t[:-1]).norm(dim=-1).mean().clamp_min(1e-9)
-        unit = TRUE_INIT_STEP_PARALLAX_PX / (float(g.intrinsics[0][0]) * MEAN_INITIAL_INV_DEPTH)
-        poses = torch.cat([t * (unit / step), relative.quaternion], dim=-1).to(self.dtype)
-        for i in range(len(g)):
-            g.poses[i] = poses[i]
+        fx = float(graph.intrinsics[0][0])
+        unit = TRUE_INIT_STEP_PARALLAX_PX / (fx * MEAN_INITIAL_INV_DEPTH)
+        poses = torch.cat([t * (unit / step), relative.quaternion], dim=-1).to(graph.dtype)
+        for i in range(len(graph)):
+            graph.poses[i] = poses[i]
+
+    return set_window
+
+
+def intervention_odometry(predictor, config, variant: Variant, truth: SE3) -> VisualOdometry:
+    prior = DampedVelocityPrior(config.translation_damping, config.rotation_damping)
+    pose_prior = (
+        TruePosePrior(prior, variant, truth)
+        if variant.kind in ("true-rotation", "true-direction")
+        else prior
+    )
+    # The first initialisation only (a restarted graph starts from its own estimate).
+    set_window = true_window(truth) if variant.kind == "true-init" else None
+    done = False
+
+    def before_initialisation(graph: PatchGraph) -> None:
+        nonlocal done
+        if set_window is not None and not done:
+            done = True
+            set_window(graph)
+
+    return VisualOdometry(
+        predictor, config, pose_prior=pose_prior, before_initialisation=before_initialisation
+    )
 
 
 def track(seq: ImageSequence, variant: Variant, weights, seed: int, frames: ResizeCrop):
     config = replace(CPU_PRESET, seed=seed)
     inner = build_odometry(config, weights).odometry.predictor
     predictor = InterventionPredictor(inner, variant)
-    odometry = InterventionOdometry(predictor, config, variant, seq.ground_truth.T_world_cam)
+    odometry = intervention_odometry(predictor, config, variant, seq.ground_truth.T_world_cam)
     prepare = FramePreparer(seq.calibration)
     K = None
     for index in range(len(seq)):
