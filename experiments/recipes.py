@@ -77,7 +77,8 @@ def _small_near() -> Recipe:
     320×240 the median true flow between consecutive clip frames is 7 feature pixels and
     21 between the other pairs of a clip, against 2.7 and 9 with this recipe. The pose loss
     cannot be lowered through flow the network cannot see, and in the first 100 steps the
-    network learns to predict δ ≈ 0 instead (`salientvo.eval.flow`, docs/benchmarks.md).
+    network learns to predict δ ≈ 0 instead (`salientvo.eval.flow`,
+    docs/experiments/pose-training-erases-flow.md).
     """
     s = SMALL_RECIPE
     pose_clip = replace(s.pose.clip, max_pose_distance=NEAR_CLIP_POSE_DISTANCE)
@@ -89,7 +90,7 @@ def _small_near() -> Recipe:
 
 SMALL_NEAR_RECIPE = _small_near()
 
-#: pose steps of `small-disturbed`: what one session of 2 CPU cores fits (about 3.4 s a
+#: pose steps of `small-disturbed`: what about an hour of 2 CPU cores fits (about 3.4 s a
 #: step from the disturbed start)
 DISTURBED_POSE_STEPS = 900
 DISTURBED_REFINE_STEPS = 100
@@ -104,7 +105,7 @@ def _small_disturbed() -> Recipe:
     network learns the clip's motion from its context and edges, which that start makes
     predictable, and the scale alignment rewards a tiny motion in the right direction.
     From the disturbed start the error each update must remove is random; after 200 steps
-    the same displacement ends at 0.57 pixels (docs/benchmarks.md, tenth session).
+    the same displacement ends at 0.57 pixels (docs/experiments/disturbed-start.md).
     """
     s = SMALL_RECIPE
     start = PerturbedStart()
@@ -118,7 +119,8 @@ def _small_disturbed() -> Recipe:
 SMALL_DISTURBED_RECIPE = _small_disturbed()
 
 #: share of the flow pre-training's edges that `small-calibrated` starts beyond reach: in
-#: the odometry about half of the edges are 4 pixels or more off (docs/benchmarks.md)
+#: the odometry about half of the edges are 4 pixels or more off
+#: (docs/experiments/confidence-calibration.md)
 CALIBRATED_FAR_FRACTION = 0.5
 
 
@@ -131,7 +133,7 @@ def _small_calibrated() -> Recipe:
     a pixel) the flow pre-training's network beats the shipped model in the odometry on
     4 of 6 tuning sequences; with its own confidence it is 2.4 times worse: most of the
     odometry's edges start 8 pixels or more off, and there it keeps a third of full
-    confidence (docs/benchmarks.md, eleventh session)."""
+    confidence (docs/experiments/confidence-calibration.md)."""
     s = SMALL_DISTURBED_RECIPE
     flow = replace(s.flow, far_fraction=CALIBRATED_FAR_FRACTION)
     return replace(s, name="small-calibrated", flow=flow)

@@ -208,7 +208,7 @@ def _zero_where_hidden(weight: torch.Tensor, visible: torch.Tensor) -> torch.Ten
     return torch.where(visible[:, None], weight, torch.zeros_like(weight))
 
 
-#: the audits by name (benchmarks/vo_edge_flow.py --intervene)
+#: the audits by name (experiments/vo_edge_flow.py --intervene)
 INTERVENTIONS: dict[str, type[EdgeAudit]] = {
     "none": EdgeAudit,
     "true-delta": TrueDeltaAudit,

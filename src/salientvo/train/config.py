@@ -99,7 +99,7 @@ class HomographyStageConfig:
     #: δ cannot correct them, so the flow NLL teaches the confidence to go to zero there
     #: (its optimum is Σ = 1/e²): in the odometry most edges start that far off, and a
     #: network trained only within reach still gives them a third of full confidence
-    #: (docs/benchmarks.md, eleventh session)
+    #: (docs/experiments/confidence-calibration.md)
     far_fraction: float = 0.0
     far_displacement_px: tuple[float, float] = (8.0, 24.0)
     #: edges whose point is hidden in the target frame (occluded or outside it) train the
@@ -139,7 +139,7 @@ class PerturbedStart:
 
     From the identity every edge starts at its whole motion, which the context and the
     clip's other edges predict (a motion prior): pose-only training then learns that prior
-    and stops correcting flow (docs/benchmarks.md, tenth session). A random disturbance of
+    and stops correcting flow (docs/experiments/disturbed-start.md). A random disturbance of
     each frame cannot be predicted from anything but the correlation. The start uses the
     poses only (the training label), no depth.
     """

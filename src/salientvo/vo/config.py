@@ -49,7 +49,7 @@ class VOConfig:
     #: ... and below this fraction of the median of the last ``lost_history_frames``
     #: tracked frames' (so that a network whose confidence is low everywhere, e.g. one
     #: that gives the many far-off edges of new patches almost none, is not lost on every
-    #: frame: docs/benchmarks.md, twelfth session)
+    #: frame: docs/experiments/confidence-calibration.md)
     lost_relative: float = 0.25
     lost_history_frames: int = 20
     #: after this many lost frames in a row the graph is started again from the last pose
@@ -85,8 +85,8 @@ PAPER_PRESET = VOConfig()
 #: 0.9 of the last translation (DPVO: 0.5). With the shipped model's weak flow corrections
 #: the motion model halves the ATE on held-out synthetic sequences, but the larger estimated
 #: motion keeps more keyframes (more edges); 16 patches per frame (from 24) pay for that at
-#: a 7 % cost in ATE (docs/benchmarks.md, "CPU preset" and "Motion model";
-#: benchmarks/motion_model_sweep.py)
+#: a 7 % cost in ATE (docs/experiments/cpu-preset.md, docs/experiments/motion-model.md;
+#: experiments/motion_model_sweep.py)
 CPU_PRESET = replace(
     PAPER_PRESET,
     patches_per_frame=16,

@@ -5,7 +5,8 @@ a predictor owns the appearance: it picks each frame's patch centres and, for th
 of the graph at their current reprojections, predicts the flow correction δ and the
 confidence Σ. The network predictor below is the paper's; the training unroll has its own
 (:class:`salientvo.train.unroll.ClipPredictor`, the features of a whole clip with their
-gradient), and both compute their edges with :func:`predict_edges`. Coordinates are on the
+gradient), and both compute their edges with :func:`predict_edges`;
+:class:`salientvo.eval.oracle.FlowOracle` answers from ground truth. Coordinates are on the
 feature grid (:mod:`salientvo.nn.grid`).
 """
 
