@@ -16,6 +16,9 @@ Every operation is batched over leading dimensions, works in float32 and float64
 device (dtype and device come from the inputs) and is differentiable, including at the
 identity (small-angle branches use Taylor series, never a division by a vanishing angle).
 The adjoint satisfies ``T · Exp(xi) · T⁻¹ = Exp(Ad(T) xi)``.
+
+One module for the three groups (over the 450 lines the project aims at): SE(3) and Sim(3)
+are built on the same SO(3) series and Jacobian coefficients, which stay beside them.
 """
 
 from __future__ import annotations

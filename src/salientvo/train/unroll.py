@@ -1,23 +1,29 @@
 """Pose-only training: the odometry unrolled over a clip, with the loss of eq. 10 (§III-D).
 
-The schedule follows DPVO's training unroll. All frames are encoded; every frame selects
-its patches (random for pose training; salient-pool + random for refining, eq. 11), with
-inverse depths drawn uniformly in (0, 1) and every pose at the identity. The graph starts
-with the first ``init_frames`` frames, each patch linked to every one of those frames (its
-own included, as the odometry's graph has it);
-from update ``init_frames`` on, each update adds the next frame (pose copied from the
-previous one, or, with the stage's damping factors, the odometry's motion-model
-prediction; its patches at the median inverse depth of the two previous frames, edges
-from all earlier patches into it and from its patches to all frames so far). Each update:
-reproject (poses and depths detached), correlate, run the update operator, then two
-Gauss-Newton steps of the weighted BA (first pose fixed) give poses through which the
-pose loss back-propagates into δ and Σ. The loss is the mean over updates from
-``loss_from_update`` on. Nothing here reads depth, flow or any label but the poses.
+The unroll runs the odometry's own graph and update step (:mod:`salientvo.vo.graph`,
+:func:`salientvo.vo.step.update_step`); it differs from the online odometry only in what it
+is given and in its schedule, which follows DPVO's training unroll:
 
-With the stage's ``start`` (:class:`~salientvo.train.config.PerturbedStart`) the poses
-start instead at the ground truth (relative to the first frame) with each later frame
-disturbed by random noise, and a frame the unroll adds keeps its disturbed start (or, with
-``added_frames_from_motion_model``, starts at the motion model's prediction).
+* all frames are encoded up front, with their gradient (:class:`ClipPredictor`); every
+  frame selects its patches (random for pose training; salient-pool + random for refining,
+  eq. 11), with inverse depths drawn uniformly in (0, 1);
+* the graph starts with the first ``init_frames`` frames; from update ``init_frames`` on,
+  each update adds the next frame. Frames join as in the odometry: edges by its rule with
+  the stage's ``patch_lifetime``, an added frame's depths at the median of the last
+  frames', its pose at the motion model's prediction (the stage's damping factors; 0 / 0,
+  DPVO's choice, copies the previous pose);
+* poses start at the identity, or with the stage's ``start``
+  (:class:`~salientvo.train.config.PerturbedStart`) at the ground truth (relative to the
+  first frame) with each later frame disturbed by random noise; an added frame then keeps
+  its disturbed start (or, with ``added_frames_from_motion_model``, starts at the motion
+  model's prediction);
+* every pose but the first is free in the BA (the stage's BA settings), and the BA's
+  output keeps its autograd graph: the pose loss back-propagates through it into δ and Σ
+  (each update starts from the previous one's poses and depths as data).
+
+The loss is the mean over updates from ``loss_from_update`` on. Nothing here reads depth,
+flow or any label but the poses; tests/train/test_unroll_follows_odometry.py checks that
+the unroll and the odometry build the same graph from the same start.
 """
 
 from __future__ import annotations
