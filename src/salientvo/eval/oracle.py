@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from salientvo.data.sequence import ImageSequence
-from salientvo.nn.grid import feature_to_image, image_to_feature
+from salientvo.nn.grid import feature_size, feature_to_image, image_to_feature
 from salientvo.vo.predictor import FlowPrediction, FlowRequest
 
 #: relative inverse-depth disagreement that marks a depth edge or an occlusion
@@ -76,9 +76,9 @@ class FlowOracle:
     def add_frame(
         self, frame_id: int, image: torch.Tensor, generator: torch.Generator
     ) -> torch.Tensor:
-        h, w = image.shape[-2:]
-        x = torch.randint(2, w // 4 - 2, (self.num_patches,), generator=generator)
-        y = torch.randint(2, h // 4 - 2, (self.num_patches,), generator=generator)
+        h, w = feature_size(*image.shape[-2:])
+        x = torch.randint(2, w - 2, (self.num_patches,), generator=generator)
+        y = torch.randint(2, h - 2, (self.num_patches,), generator=generator)
         centres = torch.stack([x, y], 1).float()
         with np.errstate(divide="ignore"):
             self.inv_depth[frame_id] = 1.0 / self.sequence.depth(frame_id).astype(np.float64)

@@ -353,7 +353,8 @@ def dataset_configs(count: int, base: SynthConfig) -> list[tuple[str, SynthConfi
     out = []
     for i in range(count):
         family = families[i % len(families)]
-        kind = MOTIONS_BY_SCENE[family][(i // len(families)) % 4]
+        motions = MOTIONS_BY_SCENE[family]
+        kind = motions[(i // len(families)) % len(motions)]
         effect_name, effects = DATASET_EFFECTS[int(rng.integers(len(DATASET_EFFECTS)))]
         speed = float(rng.uniform(0.6, 1.5))
         motion = replace(base.motion, kind=kind, speed_mps=MotionConfig(kind=kind).speed * speed)

@@ -48,6 +48,10 @@ SEAM_TEXELS = 2.0
 #: side of a terrazzo chip (texels)
 CHIP_TEXELS = 2
 
+#: procedural textures are this fraction (1 / divisor) of a library, at least the minimum
+PROCEDURAL_SHARE_DIVISOR = 4
+MIN_PROCEDURAL_TEXTURES = 4
+
 
 @dataclass(frozen=True)
 class Texture:
@@ -347,7 +351,9 @@ class TextureLibrary:
         procedural textures are always mixed in (a quarter of the library); the building
         finishes, kept apart, only ``with_finishes`` (the other textures are the same
         either way)."""
-        procedural = procedural_textures(seed, count=max(4, limit // 4))
+        procedural = procedural_textures(
+            seed, count=max(MIN_PROCEDURAL_TEXTURES, limit // PROCEDURAL_SHARE_DIVISOR)
+        )
         tail = [*(finish_textures(seed) if with_finishes else []), sky_texture(seed)]
         finishes = len(tail) - 1
         if photos is not None and Path(photos).is_dir():
