@@ -9,9 +9,14 @@ import torch
 
 from salientvo.geometry.align import AlignmentError, umeyama_scale
 from salientvo.geometry.lie import SE3
+from salientvo.geometry.reprojection import Edges
 from salientvo.train.losses import (
+    PoseLossForm,
     ScaleMode,
     bilinear_soft_label,
+    differentiable_scale,
+    epipolar_loss,
+    estimate_scale,
     feature_loss,
     flow_nll,
     pose_loss,
@@ -149,3 +154,131 @@ def test_umeyama_scale_handles_collinear_positions() -> None:
     assert umeyama_scale(x, 2.5 * x + 1.0).item() == pytest.approx(2.5)
     with pytest.raises(AlignmentError):
         umeyama_scale(torch.ones(5, 3), torch.randn(5, 3))
+
+
+# ------------------------------------------------------------ the pose loss's options
+
+
+def _noisy(true: SE3, sigma: float = 0.02, seed: int = 1) -> SE3:
+    g = torch.Generator().manual_seed(seed)
+    return true.retract(torch.randn(true.shape[0], 6, generator=g, dtype=torch.float64) * sigma)
+
+
+@pytest.mark.parametrize("mode", list(ScaleMode))
+def test_the_differentiable_scale_equals_the_closed_form(mode: ScaleMode) -> None:
+    true, estimate = _trajectory(), _noisy(_trajectory())
+    data = estimate.data.clone().requires_grad_(True)
+    s = differentiable_scale(SE3(data), true, mode, max_scale=100.0)
+    assert float(s.detach()) == pytest.approx(
+        estimate_scale(estimate, true, mode, 100.0), rel=1e-12
+    )
+    if mode is ScaleMode.UMEYAMA:
+        expected = umeyama_scale(estimate.translation, true.translation)
+        assert float(s.detach()) == pytest.approx(float(expected), rel=1e-12)
+    s.backward()
+    assert float(data.grad[:, :3].abs().sum()) > 0  # it depends on the estimate's positions
+
+
+def test_the_umeyama_scale_of_a_mirrored_estimate_is_still_positive() -> None:
+    """At Umeyama's proper rotation the scale is (d1 + d2 ± d3) / var ≥ 0: a point-mirrored
+    estimate (no proper rotation aligns it) gets a small positive scale, not a negative one."""
+    true = _trajectory()
+    mirrored = SE3(torch.cat([-true.translation, true.quaternion], -1))
+    s = differentiable_scale(mirrored, true, ScaleMode.UMEYAMA, max_scale=100.0)
+    assert 0 < float(s) < 1 / float(true.translation.diff(dim=0).norm(dim=-1).mean())
+    assert float(s) == pytest.approx(float(umeyama_scale(mirrored.translation, true.translation)))
+
+
+@pytest.mark.parametrize("mode", list(ScaleMode))
+def test_with_the_differentiable_scale_the_estimates_scale_gets_no_gradient(mode) -> None:
+    """The detached scale pulls the estimate's overall size; in the graph it does not."""
+    true, estimate = _trajectory(), _noisy(_trajectory(), 0.05)
+    k = torch.tensor(1.0, dtype=torch.float64, requires_grad=True)
+    for differentiable, pull in ((True, False), (False, True)):
+        k.grad = None
+        scaled = SE3(torch.cat([estimate.translation * k, estimate.quaternion], -1))
+        pose_loss(scaled, true, mode, 100.0, differentiable=differentiable).loss.backward()
+        assert (abs(float(k.grad)) > 1e-3) is pull, (differentiable, float(k.grad))
+        if differentiable:
+            assert abs(float(k.grad)) < 1e-9
+
+
+def test_the_split_form_weighs_translation_and_rotation_alike() -> None:
+    true = _trajectory()
+    estimate = _noisy(true, 0.05)
+    split = pose_loss(estimate, true, ScaleMode.UMEYAMA, 100.0, form=PoseLossForm.SPLIT)
+    joint = pose_loss(estimate, true, ScaleMode.UMEYAMA, 100.0, form=PoseLossForm.JOINT)
+    unit = float(true.translation.diff(dim=0).norm(dim=-1).mean())
+    # split: mean ‖ρ‖ (mean-step units) + mean ‖φ‖ (radians), each with weight one
+    mean_rho, mean_phi = float(split.translation) / unit, math.radians(float(split.rotation_deg))
+    assert float(split.loss) == pytest.approx(mean_rho + mean_phi, rel=1e-9)
+    # joint: the mean of ‖[ρ, φ]‖, between the larger part and the sum
+    assert max(mean_rho, mean_phi) <= float(joint.loss) < mean_rho + mean_phi
+    # the rotation's share of the gradient: split gives it a whole unit-norm term
+    data = estimate.data.clone().requires_grad_(True)
+    for form, low in ((PoseLossForm.SPLIT, 0.2), (PoseLossForm.JOINT, 0.0)):
+        data.grad = None
+        pose_loss(SE3(data), true, ScaleMode.UMEYAMA, 100.0, form=form).loss.backward()
+        assert float(data.grad[:, 3:].norm()) / float(data.grad.norm()) > low
+
+
+# ---------------------------------------------------------------------- epipolar term
+
+
+def _clip_edges(n: int, M: int) -> Edges:
+    i, j = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
+    i, j = i.reshape(-1).repeat_interleave(M), j.reshape(-1).repeat_interleave(M)
+    patch = i * M + torch.arange(M).repeat(n * n)
+    return Edges(i, j, patch)
+
+
+def _epipolar_case(n: int = 4, M: int = 6):
+    """True poses, feature-grid intrinsics, patch centres with known depths, the edges and
+    the true targets (each centre's true reprojection)."""
+    T = _trajectory(n, seed=3)
+    K = torch.tensor([[40.0, 40.0, 20.0, 15.0]] * n, dtype=torch.float64)
+    g = torch.Generator().manual_seed(5)
+    centres = torch.rand(n * M, 2, generator=g, dtype=torch.float64) * torch.tensor([40.0, 30.0])
+    depth = 2 + 3 * torch.rand(n * M, generator=g, dtype=torch.float64)
+    edges = _clip_edges(n, M)
+    fx, fy, cx, cy = K[0]
+    c = centres[edges.patch]
+    rays = torch.stack([(c[:, 0] - cx) / fx, (c[:, 1] - cy) / fy, torch.ones(len(c))], -1)
+    X = rays * depth[edges.patch, None]
+    T_ji = T[edges.target].inv().compose(T[edges.source])
+    Xj = T_ji.act(X)
+    targets = torch.stack([fx * Xj[:, 0] / Xj[:, 2] + cx, fy * Xj[:, 1] / Xj[:, 2] + cy], -1)
+    return T, K, centres, edges, targets
+
+
+def test_the_epipolar_term_is_zero_at_the_true_targets_and_grows_off_the_line() -> None:
+    T, K, centres, edges, targets = _epipolar_case()
+    zero = epipolar_loss(T, K, centres, edges, targets, 0.05, 16.0)
+    assert float(zero) < 1e-9
+    off = targets + torch.tensor([0.8, -0.6], dtype=torch.float64)  # 1 px in a fixed direction
+    one = epipolar_loss(T, K, centres, edges, off, 0.05, 16.0)
+    two = epipolar_loss(T, K, centres, edges, targets + 2 * (off - targets), 0.05, 16.0)
+    assert 0.1 < float(one) <= 1.0 + 1e-9
+    assert float(two) == pytest.approx(2 * float(one), rel=1e-2)
+    # capped: beyond the cap a target counts as the cap
+    far = epipolar_loss(T, K, centres, edges, targets + 100 * (off - targets), 0.05, 3.0)
+    assert float(far) <= 3.0 + 1e-9
+
+
+def test_the_epipolar_term_leaves_out_self_edges_and_pairs_without_baseline() -> None:
+    T, K, centres, edges, targets = _epipolar_case()
+    wrong = targets.clone()
+    own = edges.source == edges.target
+    wrong[own] += 5.0  # a self edge's target is its own business
+    assert float(epipolar_loss(T, K, centres, edges, wrong, 0.05, 16.0)) < 1e-9
+    # frames 1 and 2 at the same position: their pairs have no epipolar line
+    data = T.data.clone()
+    data[2, :3] = data[1, :3]
+    still = SE3(data)
+    pair = ((edges.source == 1) & (edges.target == 2)) | ((edges.source == 2) & (edges.target == 1))
+    moved = targets.clone()
+    moved[pair] += 5.0
+    base = epipolar_loss(still, K, centres, edges, targets, 0.05, 16.0)
+    assert float(epipolar_loss(still, K, centres, edges, moved, 0.05, 16.0)) == pytest.approx(
+        float(base), abs=1e-12
+    )

@@ -84,6 +84,27 @@ def umeyama_scale(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return (D * S).sum() / var_x
 
 
+def differentiable_umeyama_scale(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """:func:`umeyama_scale` as a closed form inside the autograd graph: the least-squares
+    scale ``Σ⟨R (x − x̄), y − ȳ⟩ / Σ‖x − x̄‖²`` at Umeyama's rotation R (held fixed: at the
+    optimum the cost is stationary in R), in the dtype of ``source``. Equal in value to
+    :func:`umeyama_scale`, differentiable in both position sets."""
+    _check_positions(source, target)
+    x = source.detach().to(torch.float64)
+    y = target.detach().to(torch.float64)
+    xc, yc = x - x.mean(0), y - y.mean(0)
+    if x.shape[0] < 2 or float((xc * xc).sum() / x.shape[0]) <= torch.finfo(torch.float64).eps:
+        raise AlignmentError("source positions are coincident: the scale is undetermined")
+    U, _, Vh = torch.linalg.svd(yc.T @ xc)
+    S = torch.ones(3, dtype=torch.float64)
+    if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0:
+        S[2] = -1.0
+    R = (U @ torch.diag(S) @ Vh).to(source.dtype)
+    sc = source - source.mean(0)
+    tc = (target - target.mean(0)).to(source.dtype)
+    return ((sc @ R.T) * tc).sum() / (sc * sc).sum()
+
+
 def align_positions(source: torch.Tensor, target: torch.Tensor, mode: Alignment | str) -> Sim3:
     """The transform of the requested ``mode`` that best maps ``source`` onto ``target``."""
     mode = Alignment(mode)

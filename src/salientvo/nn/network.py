@@ -43,13 +43,20 @@ class SalientVONet(nn.Module):
         self.inet = context_encoder(config)
         self.update = UpdateOperator(config)
 
-    def encode(self, images: torch.Tensor) -> EncodedFrames:
-        """Images (N, 3, H, W), uint8 or float in [0, 255], H and W multiples of the stride."""
+    def encode(
+        self, images: torch.Tensor, matching_grad: bool = True, context_grad: bool = True
+    ) -> EncodedFrames:
+        """Images (N, 3, H, W), uint8 or float in [0, 255], H and W multiples of the stride;
+        an encoder whose ``*_grad`` is False runs without gradient (a frozen encoder)."""
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images must have shape (N, 3, H, W), got {tuple(images.shape)}")
         check_image_size(images.shape[2], images.shape[3])
         x = normalise_images(images)
-        return EncodedFrames(matching=self.fnet(x), context=self.inet(x))
+        with torch.set_grad_enabled(matching_grad and torch.is_grad_enabled()):
+            matching = self.fnet(x)
+        with torch.set_grad_enabled(context_grad and torch.is_grad_enabled()):
+            context = self.inet(x)
+        return EncodedFrames(matching=matching, context=context)
 
 
 def random_network(config: NetworkConfig, seed: int = 0) -> SalientVONet:

@@ -20,6 +20,26 @@ from salientvo.nn.config import NetworkConfig
 LAYER_NORM_EPS = 1e-3
 
 
+class _ClampGradient(torch.autograd.Function):
+    """Identity forward; the backward clamps the incoming gradient to ±bound per element
+    and zeroes non-finite entries (DPVO's GradientClip)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, bound: float) -> torch.Tensor:
+        ctx.bound = bound
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+        finite = torch.where(torch.isfinite(grad), grad, torch.zeros_like(grad))
+        return finite.clamp(-ctx.bound, ctx.bound), None
+
+
+def clamp_gradient(x: torch.Tensor, bound: float | None) -> torch.Tensor:
+    """``x`` with its gradient clamped to ±bound in the backward pass (None: unchanged)."""
+    return x if bound is None else _ClampGradient.apply(x, bound)
+
+
 class GatedResidual(nn.Module):
     def __init__(self, dim: int) -> None:
         super().__init__()
@@ -126,7 +146,10 @@ class UpdateOperator(nn.Module):
         source: torch.Tensor,
         target: torch.Tensor,
         patch: torch.Tensor,
+        head_grad_clip: float | None = None,
     ) -> UpdateOutput:
+        """``head_grad_clip``: the gradient reaching δ and Σ's logits is clamped to ±this
+        per element (training only; the outputs are the same)."""
         net = self.norm(hidden + context + self.corr(corr))
         prev, nxt = track_neighbours(patch, target)
         has_prev = (prev >= 0)[:, None].to(net.dtype)
@@ -137,4 +160,12 @@ class UpdateOperator(nn.Module):
         pair = source * (int(target.max()) + 1 if target.numel() else 1) + target
         net = net + self.agg_pair(net, pair)
         net = self.gru(net)
-        return UpdateOutput(hidden=net, delta=self.delta(net), weight=self.weight(net))
+        if head_grad_clip is None:
+            return UpdateOutput(hidden=net, delta=self.delta(net), weight=self.weight(net))
+        delta = clamp_gradient(self.delta(net), head_grad_clip)
+        *logit_layers, squash = self.weight
+        logits = net
+        for layer in logit_layers:
+            logits = layer(logits)
+        weight = squash(clamp_gradient(logits, head_grad_clip))
+        return UpdateOutput(hidden=net, delta=delta, weight=weight)

@@ -13,6 +13,7 @@ from enum import StrEnum
 
 from salientvo.data.homography import HomographyConfig
 from salientvo.optim.ba import TRAINING_BA_CONFIG, BAConfig
+from salientvo.train.losses import PoseLossForm
 from salientvo.vo.config import PAPER_PRESET
 from salientvo.vo.motion import check_damping
 
@@ -160,8 +161,13 @@ class PerturbedStart:
     #: lower end below 1 some clips start near the truth, so the network also sees fresh
     #: edges that are already right (most of the odometry's), which it should leave alone
     noise_scale: tuple[float, float] = (1.0, 1.0)
+    #: this share of the clips starts at DPVO's identity instead (poses, and added frames
+    #: at the motion model), so that the network also sees the odometry's own start
+    identity_share: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.identity_share <= 1:
+            raise ValueError("identity_share must be in [0, 1]")
         if self.rotation_noise_deg < 0 or self.translation_noise_steps < 0:
             raise ValueError("noise levels must be non-negative")
         low, high = self.noise_scale
@@ -221,6 +227,37 @@ class PhotoFlowConfig:
 
 
 @dataclass(frozen=True)
+class PoseLossConfig:
+    """The pose stages' loss: eq. 10, and the label-free terms added to it (see
+    :mod:`salientvo.train.losses`). The defaults are the paper's loss alone."""
+
+    #: the estimate's scale factor inside the autograd graph (a closed form) instead of a
+    #: detached constant
+    differentiable_scale: bool = False
+    form: PoseLossForm = PoseLossForm.JOINT
+    #: weight of the epipolar term (mean Sampson distance of the edges' targets to their
+    #: epipolar lines under the true poses, feature pixels) on every update the pose loss
+    #: counts; 0: none
+    epipolar_weight: float = 0.0
+    #: frame pairs closer than this many mean steps have no epipolar line: left out
+    epipolar_min_baseline_steps: float = 0.05
+    #: a target's distance counts up to this (feature pixels; beyond it, no gradient)
+    epipolar_max_px: float = 16.0
+
+    def __post_init__(self) -> None:
+        _check_choice(self, "form", PoseLossForm)
+        if self.epipolar_weight < 0 or self.epipolar_min_baseline_steps < 0:
+            raise ValueError("epipolar_weight and epipolar_min_baseline_steps must be >= 0")
+        if self.epipolar_max_px <= 0:
+            raise ValueError("epipolar_max_px must be positive")
+
+
+class Encoder(StrEnum):
+    MATCHING = "matching"
+    CONTEXT = "context"
+
+
+@dataclass(frozen=True)
 class PoseStageConfig:
     """Pose-only training (paper §III-D) and salient refining (§III-E): the odometry
     unrolled over a clip, DPVO's schedule (8 frames, then one more per update)."""
@@ -258,6 +295,15 @@ class PoseStageConfig:
     #: poses start at the disturbed ground truth (None: at the identity, new frames at the
     #: previous pose or the motion model, as DPVO)
     start: PerturbedStart | None = None
+    loss: PoseLossConfig = field(default_factory=PoseLossConfig)
+    #: the gradient reaching the δ head's output and the Σ head's logits is clamped to
+    #: ±this per element (DPVO's 0.01); None: not clamped
+    head_grad_clip: float | None = None
+    #: encoders kept as the start weights left them (not trained, run without gradient)
+    frozen_encoders: tuple[Encoder, ...] = ()
+    #: the updates before ``loss_from_update`` run without gradient (the loss does not see
+    #: them: only the hidden state they leave carries over), which saves their backward
+    no_grad_before_loss: bool = False
 
     def __post_init__(self) -> None:
         if not 2 <= self.init_frames <= self.clip.frames:
@@ -267,3 +313,6 @@ class PoseStageConfig:
             raise ValueError("a clip needs patches")
         if self.patch_lifetime < 1:
             raise ValueError("patch_lifetime must be positive")
+        if self.head_grad_clip is not None and self.head_grad_clip <= 0:
+            raise ValueError("head_grad_clip must be positive (or None)")
+        object.__setattr__(self, "frozen_encoders", tuple(Encoder(e) for e in self.frozen_encoders))

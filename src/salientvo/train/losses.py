@@ -10,9 +10,19 @@
   confidence weight Σ (the BA's weight): Σ_a w_a e_a² − log w_a per edge. For a fixed
   error e it is minimal at w = 1/e², i.e. at min(1, 1/e²) for w ∈ (0, 1).
 * Pose loss (eq. 10): Σ_ij ‖Log(G_ij⁻¹ T_ij)‖ over ordered frame pairs, G ground truth and T
-  the estimate, whose translations are first scaled by a detached factor s (translation
+  the estimate, whose translations are first scaled by a factor s (translation
   normalisation, then Umeyama: see :class:`ScaleMode`), both in units of the clip's mean
-  true step between consecutive frames (so that every scene scale weighs alike).
+  true step between consecutive frames (so that every scene scale weighs alike). The paper
+  leaves open whether s is a constant of the gradient; detached (the default), it pulls
+  the estimate's motion towards s's clamp; ``differentiable_scale`` computes it as a closed
+  form inside the autograd graph, which makes the loss invariant to the estimate's scale.
+  :class:`PoseLossForm` chooses between the norm of the whole twist and DPVO's sum of the
+  translation and rotation norms (the rotation's share of the gradient is small in the
+  former).
+* Epipolar term (not in the paper; pose-only): the Sampson distance of each edge's target
+  (reprojection + δ) to the epipolar line of its source pixel under the true relative pose.
+  It needs the poses and the intrinsics only, no depth or flow, and anchors every edge's δ,
+  which the pose loss constrains only through the clip's 6(n − 1) pose directions.
 """
 
 from __future__ import annotations
@@ -23,8 +33,14 @@ from enum import StrEnum
 import torch
 import torch.nn.functional as F
 
-from salientvo.geometry.align import AlignmentError, umeyama_scale
+from salientvo.geometry.align import (
+    AlignmentError,
+    differentiable_umeyama_scale,
+    umeyama_scale,
+)
+from salientvo.geometry.epipolar import fundamental_matrix, sampson_distance
 from salientvo.geometry.lie import SE3
+from salientvo.geometry.reprojection import Edges
 
 #: confidence weights are clamped to this before the log of the flow loss (sigmoid
 #: outputs underflow to 0 in float32)
@@ -126,6 +142,13 @@ def mean_step(T: SE3) -> torch.Tensor:
     return (t[1:] - t[:-1]).norm(dim=-1).mean()
 
 
+class PoseLossForm(StrEnum):
+    #: mean ‖[ρ, φ]‖ over the pairs (eq. 10)
+    JOINT = "joint"
+    #: mean ‖ρ‖ + mean ‖φ‖ (DPVO's: translation and rotation weigh alike)
+    SPLIT = "split"
+
+
 def estimate_scale(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> float:
     """The detached factor applied to the estimate's translations (clamped to max_scale)."""
     step_est = float(mean_step(T_est))
@@ -143,6 +166,34 @@ def estimate_scale(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -
     return min(s, max_scale)
 
 
+def _differentiable_step(T: SE3) -> torch.Tensor:
+    t = T.translation
+    return _safe_norm(t[1:] - t[:-1]).mean()
+
+
+def differentiable_scale(
+    T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float
+) -> torch.Tensor:
+    """:func:`estimate_scale` as a closed form inside the autograd graph (0-dim, the dtype
+    of the estimate): the mean true step over the estimate's, or the Umeyama scale at its
+    fixed rotation (never negative at a proper rotation: (d1 + d2 ± d3) / var); where that
+    is zero or undefined (degenerate positions), the detached normalisation, as
+    :func:`estimate_scale`. Clamped to ``max_scale``."""
+    dtype = T_est.translation.dtype
+    if float(mean_step(T_est)) <= MIN_STEP_LENGTH:
+        return torch.ones((), dtype=dtype, device=T_est.data.device)
+    true_step = float(mean_step(T_true))
+    s = true_step / _differentiable_step(T_est)
+    if ScaleMode(mode) is ScaleMode.UMEYAMA:
+        try:
+            u = differentiable_umeyama_scale(T_est.translation, T_true.translation)
+        except AlignmentError:
+            u = None
+        positive = u is not None and bool(torch.isfinite(u)) and float(u.detach()) > 0
+        s = u if positive else s.detach()
+    return s.clamp(max=max_scale)
+
+
 def _safe_norm(x: torch.Tensor) -> torch.Tensor:
     """‖x‖ over the last axis with a zero (not NaN) gradient at 0."""
     sq = (x * x).sum(-1)
@@ -150,11 +201,20 @@ def _safe_norm(x: torch.Tensor) -> torch.Tensor:
     return torch.where(positive, sq.clamp_min(torch.finfo(x.dtype).tiny).sqrt(), sq * 0)
 
 
-def pose_loss(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> PoseLoss:
+def pose_loss(
+    T_est: SE3,
+    T_true: SE3,
+    mode: ScaleMode,
+    max_scale: float,
+    differentiable: bool = False,
+    form: PoseLossForm = PoseLossForm.JOINT,
+) -> PoseLoss:
     """Eq. 10 over every ordered pair i ≠ j of the n frames of (n,) camera-to-world poses.
 
     Translations are compared in units of the ground truth's mean consecutive-frame step
-    (``translation`` is reported back in ground-truth units)."""
+    (``translation`` is reported back in ground-truth units); ``differentiable`` keeps the
+    scale factor in the autograd graph (:func:`differentiable_scale`), ``form`` chooses the
+    norm of the twist (:class:`PoseLossForm`)."""
     n = T_est.shape[0]
     if T_true.shape[0] != n or n < 2:
         raise ValueError(f"need the same n >= 2 poses, got {n} and {T_true.shape[0]}")
@@ -163,7 +223,11 @@ def pose_loss(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> Pos
     unit = float(mean_step(T_true))
     unit = unit if unit > MIN_STEP_LENGTH else 1.0
     T_true = SE3(torch.cat([T_true.translation / unit, T_true.quaternion], dim=-1))
-    s = estimate_scale(T_est, T_true, mode, max_scale)
+    if differentiable:
+        s = differentiable_scale(T_est, T_true, mode, max_scale)
+        scale = float(s.detach())
+    else:
+        s = scale = estimate_scale(T_est, T_true, mode, max_scale)
     T_true = T_true.to(T_est.dtype)
     scaled = SE3(torch.cat([T_est.translation * s, T_est.quaternion], dim=-1))
     i, j = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
@@ -172,9 +236,42 @@ def pose_loss(T_est: SE3, T_true: SE3, mode: ScaleMode, max_scale: float) -> Pos
     T_ij = scaled[i].inv().compose(scaled[j])
     G_ij = T_true[i].inv().compose(T_true[j])
     xi = G_ij.inv().compose(T_ij).log()
+    if PoseLossForm(form) is PoseLossForm.SPLIT:
+        loss = _safe_norm(xi[:, :3]).mean() + _safe_norm(xi[:, 3:]).mean()
+    else:
+        loss = _safe_norm(xi).mean()
     return PoseLoss(
-        loss=_safe_norm(xi).mean(),
+        loss=loss,
         translation=xi[:, :3].detach().norm(dim=-1).mean() * unit,
         rotation_deg=torch.rad2deg(xi[:, 3:].detach().norm(dim=-1).mean()),
-        scale=s,
+        scale=scale,
     )
+
+
+# ---------------------------------------------------------------------- epipolar term
+
+
+def epipolar_loss(
+    T_true: SE3,
+    intrinsics: torch.Tensor,
+    centres: torch.Tensor,
+    edges: Edges,
+    targets: torch.Tensor,
+    min_baseline_steps: float,
+    max_distance_px: float,
+) -> torch.Tensor:
+    """Mean Sampson distance (feature pixels) of the edges' targets (E, 2) to the epipolar
+    lines of their patch centres (centres (n·M, 2), feature-grid intrinsics (n, 4)) under
+    the true relative poses of the (n,) frames. Edges within a frame, and pairs whose true
+    baseline is below ``min_baseline_steps`` of the clip's mean step (no epipolar line),
+    are left out; each distance counts up to ``max_distance_px`` (beyond, no gradient)."""
+    T = SE3(T_true.data.to(torch.float64))
+    i, j = edges.source, edges.target
+    T_ji = T[j].inv().compose(T[i])
+    baseline = T_ji.translation.norm(dim=-1)
+    step = float(mean_step(T))
+    usable = (i != j) & (baseline > min_baseline_steps * max(step, MIN_STEP_LENGTH))
+    K = intrinsics.to(torch.float64)
+    F = fundamental_matrix(T_ji, K[i], K[j]).to(targets.dtype)
+    distance = sampson_distance(F, centres[edges.patch].to(targets.dtype), targets)
+    return masked_mean(distance.clamp(max=max_distance_px), usable)

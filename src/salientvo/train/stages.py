@@ -35,7 +35,7 @@ from salientvo.train.clips import (
     resize_with_intrinsics,
     sample_clip_frames,
 )
-from salientvo.train.config import HomographyStageConfig, PoseStageConfig
+from salientvo.train.config import Encoder, HomographyStageConfig, PoseStageConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import (
     CHECKPOINT_DIR,
@@ -213,7 +213,13 @@ class PoseTask:
         self.info = info
 
     def parameters(self) -> list[torch.nn.Parameter]:
-        return list(self.model.parameters())
+        """Every parameter but those of the frozen encoders."""
+        frozen = {
+            Encoder.MATCHING: self.model.fnet,
+            Encoder.CONTEXT: self.model.inet,
+        }
+        skip = {id(p) for e in self.config.frozen_encoders for p in frozen[e].parameters()}
+        return [p for p in self.model.parameters() if id(p) not in skip]
 
     def sample_loss(self, step: int, sample: int, generator: torch.Generator) -> SampleLoss:
         rng = np.random.default_rng([self.config.optim.seed, step, sample])

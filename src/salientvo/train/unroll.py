@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -40,8 +40,14 @@ from salientvo.nn.grid import feature_intrinsics
 from salientvo.nn.network import EncodedFrames, SalientVONet
 from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
 from salientvo.train.clips import TrainingClip
-from salientvo.train.config import PerturbedStart, PoseStageConfig
-from salientvo.train.losses import MIN_STEP_LENGTH, ScaleMode, mean_step, pose_loss
+from salientvo.train.config import Encoder, PerturbedStart, PoseStageConfig
+from salientvo.train.losses import (
+    MIN_STEP_LENGTH,
+    ScaleMode,
+    epipolar_loss,
+    mean_step,
+    pose_loss,
+)
 from salientvo.vo.graph import PatchGraph, new_frame_edges, seeded_inv_depth
 from salientvo.vo.motion import DampedVelocityPrior
 from salientvo.vo.predictor import (
@@ -62,15 +68,20 @@ class UnrollLoss:
     rotation_deg: float
     scale: float
     edges: int
+    #: mean epipolar distance of the targets over the counted updates (NaN: not computed)
+    epipolar_px: float = math.nan
 
     def log(self) -> dict[str, float]:
-        return {
+        metrics = {
             "loss": float(self.total.detach()),
             "translation_err": self.translation,
             "rotation_err_deg": self.rotation_deg,
             "scale": self.scale,
             "edges": float(self.edges),
         }
+        if not math.isnan(self.epipolar_px):
+            metrics["epipolar_px"] = self.epipolar_px
+        return metrics
 
 
 def select_patches(
@@ -137,9 +148,16 @@ class ClipPredictor:
     training counterpart of :class:`~salientvo.vo.predictor.NetworkPredictor` (frame ids
     are clip frame indices)."""
 
-    def __init__(self, model: SalientVONet, encoded: EncodedFrames, centres: torch.Tensor):
+    def __init__(
+        self,
+        model: SalientVONet,
+        encoded: EncodedFrames,
+        centres: torch.Tensor,
+        head_grad_clip: float | None = None,
+    ) -> None:
         net = model.config
         self.model = model
+        self.head_grad_clip = head_grad_clip
         self.hidden_dim = net.context_dim
         self.patch_radius = net.patch_radius
         fmap, cmap = encoded.matching, encoded.context
@@ -154,7 +172,7 @@ class ClipPredictor:
     def predict(self, request: FlowRequest) -> FlowPrediction:
         if request.frame_ids != tuple(range(len(request.frame_ids))):
             raise ValueError("the clip's graph holds its first frames, in order")
-        return predict_edges(self.model, self.features, request)
+        return predict_edges(self.model, self.features, request, head_grad_clip=self.head_grad_clip)
 
 
 @dataclass(frozen=True)
@@ -213,6 +231,29 @@ class ClipUnroll:
             yield update_step(g, self.predictor, self.config.ba, image_size=self.image_size)
 
 
+@dataclass(frozen=True)
+class ClipStartPoses:
+    poses: torch.Tensor  # (N, 7)
+    #: the stage settings the clip's added frames follow (no ``start`` for an identity start)
+    config: PoseStageConfig
+
+
+def clip_start_poses(
+    T_true: SE3, fx_feature: float, config: PoseStageConfig, generator: torch.Generator
+) -> ClipStartPoses:
+    """A clip's start: the identity, or the disturbed truth (for all but the stage's
+    ``start.identity_share`` of the clips, which start at the identity)."""
+    N, device = T_true.shape[0], T_true.data.device
+    start = config.start
+    draw_identity = start is not None and start.identity_share > 0
+    if draw_identity and float(torch.rand((), generator=generator)) < start.identity_share:
+        start, config = None, replace(config, start=None)
+    if start is None:
+        return ClipStartPoses(SE3.identity(N, device=device).data, config)
+    disturbed = perturbed_start(T_true, fx_feature, start, generator)
+    return ClipStartPoses(disturbed.data.to(device=device, dtype=torch.float32), config)
+
+
 def pose_unroll_loss(
     model: SalientVONet,
     clip: TrainingClip,
@@ -224,7 +265,12 @@ def pose_unroll_loss(
     device = next(model.parameters()).device
     images = clip.images.to(device)
     N = images.shape[0]
-    encoded = model.encode(images)
+    frozen = set(config.frozen_encoders)
+    encoded = model.encode(
+        images,
+        matching_grad=Encoder.MATCHING not in frozen,
+        context_grad=Encoder.CONTEXT not in frozen,
+    )
     centres = select_patches(
         encoded.matching,
         config.num_salient,
@@ -234,25 +280,48 @@ def pose_unroll_loss(
         generator,
     ).coords
     M = centres.shape[1]
-    predictor = ClipPredictor(model, encoded, centres)
+    predictor = ClipPredictor(model, encoded, centres, config.head_grad_clip)
     K = feature_intrinsics(clip.intrinsics.to(device))
     image_size = (encoded.matching.shape[2], encoded.matching.shape[3])
     T_true = SE3(clip.T_world_cam.data.to(device))
-    if config.start is None:
-        poses = SE3.identity(N, device=device).data
-    else:
-        disturbed = perturbed_start(T_true, float(K[0]), config.start, generator)
-        poses = disturbed.data.to(device=device, dtype=torch.float32)
+    clip_start = clip_start_poses(T_true, float(K[0]), config, generator)
+    config = clip_start.config
     inv_depth = torch.rand(N * M, generator=generator).to(device)
-    start = UnrollStart(T_world_cam=poses, inv_depth=inv_depth)
-    losses = []
+    start = UnrollStart(T_world_cam=clip_start.poses, inv_depth=inv_depth)
+    terms = config.loss
+    losses, epipolar = [], []
     last = None
-    unroll = ClipUnroll(predictor, centres, K, start, config, image_size)
-    for step, result in enumerate(unroll.steps()):
-        if step >= config.loss_from_update:
-            n = result.T_world_cam.shape[0]
-            last = pose_loss(result.T_world_cam, T_true[:n], scale_mode, config.max_scale)
-            losses.append(last.loss)
+    steps = ClipUnroll(predictor, centres, K, start, config, image_size).steps()
+    for step in range(config.updates):
+        counted = step >= config.loss_from_update
+        with torch.set_grad_enabled(counted or not config.no_grad_before_loss):
+            result = next(steps)
+        if not counted:
+            continue
+        n = result.T_world_cam.shape[0]
+        last = pose_loss(
+            result.T_world_cam,
+            T_true[:n],
+            scale_mode,
+            config.max_scale,
+            differentiable=terms.differentiable_scale,
+            form=terms.form,
+        )
+        loss = last.loss
+        if terms.epipolar_weight > 0:
+            state = result.state
+            distance = epipolar_loss(
+                T_true[:n],
+                state.intrinsics,
+                state.centres,
+                state.edges,
+                result.targets,
+                terms.epipolar_min_baseline_steps,
+                terms.epipolar_max_px,
+            )
+            epipolar.append(float(distance.detach()))
+            loss = loss + terms.epipolar_weight * distance
+        losses.append(loss)
     if last is None:
         raise ValueError("loss_from_update must be below the number of updates")
     return UnrollLoss(
@@ -261,4 +330,5 @@ def pose_unroll_loss(
         rotation_deg=float(last.rotation_deg),
         scale=last.scale,
         edges=int(result.coords.shape[0]),
+        epipolar_px=sum(epipolar) / len(epipolar) if epipolar else math.nan,
     )

@@ -82,9 +82,11 @@ def predict_edges(
     features: EdgeFeatures,
     request: FlowRequest,
     stage_seconds: dict[str, float] | None = None,
+    head_grad_clip: float | None = None,
 ) -> FlowPrediction:
     """Correlate every edge at its reprojection and run the update operator (adding the
-    wall-clock seconds of both to ``stage_seconds``, where given)."""
+    wall-clock seconds of both to ``stage_seconds``, where given; ``head_grad_clip``: see
+    :class:`~salientvo.nn.update.UpdateOperator`)."""
     config = network.config
     tic = time.perf_counter()
     corr = correlate(
@@ -104,6 +106,7 @@ def predict_edges(
         request.source,
         request.target,
         request.patch,
+        head_grad_clip=head_grad_clip,
     )
     if stage_seconds is not None:
         stage_seconds["correlation"] += toc - tic

@@ -20,7 +20,7 @@ import torch
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.reprojection import reproject_patches
 from salientvo.optim.ba import BAConfig, BAStatus, bundle_adjust
-from salientvo.vo.graph import PatchGraph
+from salientvo.vo.graph import GraphState, PatchGraph
 from salientvo.vo.predictor import EdgePredictor, FlowPrediction, FlowRequest
 
 
@@ -37,6 +37,8 @@ def timed(stage_seconds: dict[str, float] | None, stage: str) -> Iterator[None]:
 
 @dataclass(frozen=True)
 class StepResult:
+    #: the graph as the step found it (poses, depths, edges)
+    state: GraphState
     #: the optimised (n,) poses and (n·M,) inverse depths, differentiable w.r.t. δ and Σ
     T_world_cam: SE3
     inv_depth: torch.Tensor
@@ -102,6 +104,7 @@ def update_step(
         )
     graph.set_poses_and_depths(SE3(result.T_world_cam.data.detach()), result.inv_depth.detach())
     return StepResult(
+        state=state,
         T_world_cam=result.T_world_cam,
         inv_depth=result.inv_depth,
         coords=coords,
