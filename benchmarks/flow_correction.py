@@ -7,7 +7,9 @@ For each weights file ("shipped" or no argument: the shipped CPU model), the cod
 :mod:`salientvo.eval.flow`: on frame pairs (a, a + gap) of sequences with rendered depth,
 each patch the network selects starts at its true reprojection displaced by 0, 1, 2 or 4
 (``--offsets``) feature pixels and runs 8 updates (δ applied, hidden state carried).
-Printed: the median distance to the truth after each update. Sequences: ``--root``
+Printed: the median distance to the truth after each update, then as one JSON line the
+residual after the last update per non-zero start displacement (the last line is the last
+weights file's). Sequences: ``--root``
 (TartanAir layout with depth maps), else the synthetic tuning set, rendered
 here (`salientvo synth --sequences 12 --seed 4 --frames 60 --size 320x240`, photos from
 ../shared/data/photos where present), which no training or validation set of the shipped
@@ -17,6 +19,7 @@ model uses.
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -51,6 +54,13 @@ def main() -> None:
         print(f"\n{weights}: median distance to the truth (feature pixels), {result.patches}")
         print(f"patches, {len(sequences)} sequences, gap {args.gap}\n")
         print(result.table(), flush=True)
+        # the residual after the last update for each start displacement, one JSON line
+        last = {
+            f"{offset:g}": round(errors[-1], 3)
+            for offset, errors in zip(result.offsets_px, result.median_error_px, strict=True)
+            if offset > 0
+        }
+        print(json.dumps(last), flush=True)
 
 
 if __name__ == "__main__":

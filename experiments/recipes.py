@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from salientvo.train.config import PerturbedStart, PhotoFlowConfig
+from salientvo.train.config import Encoder, PerturbedStart, PhotoFlowConfig, PoseLossConfig
+from salientvo.train.losses import PoseLossForm
 from salientvo.train.recipes import SMALL_RECIPE, Recipe
 from salientvo.vo.config import CPU_PRESET
 
@@ -142,6 +143,51 @@ def _small_calibrated() -> Recipe:
 SMALL_CALIBRATED_RECIPE = _small_calibrated()
 
 
+#: the paper's pose-stage learning rate
+PAPER_POSE_LR = 8e-5
+FAST_POSE_STEPS = 300
+
+
+def _fast_control() -> Recipe:
+    """`small`'s pose stage with every speed option of benchmarks/bench_train.py (frozen
+    encoders, 6-frame clips from 4 frames with 8 updates, the loss from the 3rd update with
+    the two before it without gradient, edges |i − j| ≤ 3, 24 patches: 4.8× `small`'s pose
+    steps per hour), the paper's learning rate, and
+    the disturbed start with a quarter of identity starts; the paper's loss. The control
+    of `fast-anchored`."""
+    p = SMALL_RECIPE.pose
+    pose = replace(
+        p,
+        optim=replace(p.optim, steps=FAST_POSE_STEPS, lr=PAPER_POSE_LR),
+        clip=replace(p.clip, frames=6),
+        init_frames=4,
+        updates=8,
+        loss_from_update=2,
+        no_grad_before_loss=True,
+        patch_lifetime=4,
+        num_random=24,
+        frozen_encoders=(Encoder.MATCHING, Encoder.CONTEXT),
+        start=PerturbedStart(identity_share=0.25),
+    )
+    return replace(SMALL_RECIPE, name="fast-control", pose=pose)
+
+
+FAST_CONTROL_RECIPE = _fast_control()
+
+
+def _fast_anchored() -> Recipe:
+    """`fast-control` with the loss's corrections: the scale inside the autograd graph,
+    DPVO's split of translation and rotation, the epipolar term (weight 0.1) and DPVO's
+    ±0.01 clamp of the heads' gradients."""
+    c = FAST_CONTROL_RECIPE.pose
+    loss = PoseLossConfig(differentiable_scale=True, form=PoseLossForm.SPLIT, epipolar_weight=0.1)
+    pose = replace(c, loss=loss, head_grad_clip=0.01)
+    return replace(FAST_CONTROL_RECIPE, name="fast-anchored", pose=pose)
+
+
+FAST_ANCHORED_RECIPE = _fast_anchored()
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -151,5 +197,7 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         SMALL_NEAR_RECIPE,
         SMALL_DISTURBED_RECIPE,
         SMALL_CALIBRATED_RECIPE,
+        FAST_CONTROL_RECIPE,
+        FAST_ANCHORED_RECIPE,
     )
 }

@@ -18,13 +18,20 @@ import torch
 from safetensors.torch import load_file
 
 from salientvo.cli.main import main
+from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.nn.network import random_network
 from salientvo.train.clips import read_training_sequences
 from salientvo.train.config import PerturbedStart, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import WEIGHTS_FILE, TrainingError
 from salientvo.train.recipes import MICRO_RECIPE, with_seed
-from salientvo.train.stages import PoseTask, PretrainTask, run_pose_stage, run_pretrain
+from salientvo.train.stages import (
+    PoseTask,
+    PretrainTask,
+    TrainingMonitor,
+    run_pose_stage,
+    run_pretrain,
+)
 from tests.helpers import SEQUENCES
 
 REPO = Path(__file__).resolve().parents[2]
@@ -352,3 +359,45 @@ def test_two_processes_match_one_with_the_same_total_batch(
         for k in one
     )
     assert worst < 1e-5 and changed > 1e-4, (worst, changed)
+
+
+def test_a_monitor_measures_the_model_and_its_stop_ends_the_run_resumably(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    seen: list[bool] = []
+
+    def measure(model) -> dict[str, float]:
+        seen.append(model.training)
+        return {"probe": float(len(seen))}
+
+    monitor = TrainingMonitor(
+        every=2, measure=measure, stop=lambda m: "enough" if m["probe"] >= 2 else None
+    )
+    pose = MICRO_RECIPE.pose
+    pose = replace(pose, validate_every=0, optim=replace(pose.optim, steps=6))
+    recipe = replace(MICRO_RECIPE, pose=pose)
+    out = tmp_path / "run"
+    result = run_pose_stage(recipe, "pose", sequence_root / "train", out, monitor=monitor)
+    # measured after steps 2 and 4 (in eval mode), stopped after the second
+    assert seen == [False, False] and result.stopped == "enough" and result.steps_done == 4
+    assert (out / "stopped.txt").read_text() == "stopped after step 4: enough\n"
+    assert not (out / WEIGHTS_FILE).exists()
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 4 and "probe" in rows[0]
+    # the checkpoint of step 4 is there: the run resumes from it without the monitor
+    resumed = run_pose_stage(recipe, "pose", sequence_root / "train", out, resume=True)
+    assert resumed.stopped is None and resumed.steps_done == recipe.pose.optim.steps
+
+
+def test_the_flow_gate_stops_a_network_that_corrects_no_flow(tmp_path: Path, capsys) -> None:
+    """A random network corrects nothing: its 4-pixel residual stays near 4 > 1."""
+    val = tmp_path / "val"
+    render_sequence(SynthConfig(frames=8, seed=21, width=128, height=96), val / "v")
+    train = tmp_path / "train"
+    render_sequence(SynthConfig(frames=12, seed=22, width=128, height=96), train / "t")
+    args = ["train", "pose", "--recipe", "micro", "--data", str(train), "--val", str(val)]
+    args += ["--out", str(tmp_path / "run"), "--flow-gate-every", "2"]
+    assert main(args) == 3
+    said = capsys.readouterr().out
+    assert "stopped after step 2: flow gate: a 4-pixel displacement is left at" in said
+    assert (tmp_path / "run" / "stopped.txt").is_file()

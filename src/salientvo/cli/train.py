@@ -17,14 +17,28 @@ from tqdm import tqdm
 from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.images import ImageReadError
 from salientvo.data.sequence import DatasetFormatError
+from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
 from salientvo.nn.network import WeightsError
+from salientvo.train.clips import read_training_sequences
 from salientvo.train.distributed import init_from_env
 from salientvo.train.loop import TrainingError
 from salientvo.train.recipes import RECIPES, Recipe, with_seed
-from salientvo.train.stages import run_pose_stage, run_pretrain
+from salientvo.train.stages import TrainingMonitor, run_pose_stage, run_pretrain
+from salientvo.vo.config import CPU_PRESET
+from salientvo.vo.predictor import NetworkPredictor
 
 #: losses shown in the progress bar, when a stage logs them
-SHOWN = ("loss", "feature_salient", "flow", "translation_err", "rotation_err_deg", "val_ate")
+SHOWN = (
+    "loss",
+    "feature_salient",
+    "flow",
+    "translation_err",
+    "rotation_err_deg",
+    "val_ate",
+    "flow_residual_px",
+)
+#: the flow gate's start displacement (feature pixels)
+GATE_OFFSET_PX = 4.0
 
 
 def add_parser(
@@ -70,6 +84,21 @@ def add_parser(
         default=None,
         help="training seed of every stage (default: the recipe's, 0); recorded in the run",
     )
+    p.add_argument(
+        "--flow-gate-every",
+        type=int,
+        default=0,
+        help="pose/refine: every N steps, measure how far the network corrects a displaced "
+        "reprojection on the --val sequences (rendered, with depth: salientvo.eval.flow) and "
+        "stop the run if the residual of a 4-pixel displacement after 8 updates is above "
+        "--flow-gate-max-px (default 0: no gate)",
+    )
+    p.add_argument(
+        "--flow-gate-max-px",
+        type=float,
+        default=1.0,
+        help="the flow gate's bound, feature pixels (default 1.0)",
+    )
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     p.set_defaults(handler=main, recipes=recipes)
 
@@ -84,6 +113,33 @@ def _device(name: str) -> torch.device:
         torch.cuda.set_device(device)
         deterministic_cuda(name)
     return device
+
+
+def flow_gate(validation: Path, every: int, max_px: float) -> TrainingMonitor:
+    """The flow gate: the median residual of a ``GATE_OFFSET_PX`` displacement after the
+    flow audit's updates (:func:`salientvo.eval.flow.flow_correction`, the CPU preset's
+    patches) on the held-out sequences, logged as ``flow_residual_px``; above ``max_px``
+    the run stops."""
+    sequences = read_training_sequences(validation)
+    config = FlowCorrectionConfig(offsets_px=(GATE_OFFSET_PX,))
+
+    def measure(model) -> dict[str, float]:
+        predictor = NetworkPredictor(
+            model, CPU_PRESET.patches_per_frame, salient=True, nms_radius=CPU_PRESET.nms_radius
+        )
+        result = flow_correction(predictor, sequences, config)
+        return {"flow_residual_px": result.median_error_px[0][-1]}
+
+    def stop(measured: dict[str, float]) -> str | None:
+        residual = measured["flow_residual_px"]
+        if residual > max_px:
+            return (
+                f"flow gate: a {GATE_OFFSET_PX:g}-pixel displacement is left at {residual:.2f} "
+                f"pixels after {config.iterations} updates (bound {max_px:g})"
+            )
+        return None
+
+    return TrainingMonitor(every=every, measure=measure, stop=stop)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -115,6 +171,11 @@ def main(args: argparse.Namespace) -> int:
                 args.stop_after,
             )
         else:
+            monitor = None
+            if args.flow_gate_every > 0:
+                if args.val is None:
+                    raise TrainingError("--flow-gate-every needs held-out renders (--val)")
+                monitor = flow_gate(args.val, args.flow_gate_every, args.flow_gate_max_px)
             result = run_pose_stage(
                 recipe,
                 args.stage,
@@ -128,6 +189,7 @@ def main(args: argparse.Namespace) -> int:
                 device,
                 args.stop_after,
                 args.photos,
+                monitor,
             )
     except (
         TrainingError,
@@ -143,6 +205,9 @@ def main(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     if info.is_main:
+        if result.stopped is not None:
+            print(f"salientvo train: stopped after step {result.steps_done}: {result.stopped}")
+            return 3
         if result.weights.is_file():
             print(f"weights: {result.weights} ({result.steps_done} steps)")
         else:

@@ -29,6 +29,7 @@ from typing import Any, Protocol
 
 import torch
 
+from salientvo.geometry.trajectory import atomic_write_text
 from salientvo.nn.determinism import CUBLAS_WORKSPACE
 from salientvo.nn.network import SalientVONet, load_weights, save_weights
 from salientvo.train.config import OptimConfig
@@ -36,6 +37,8 @@ from salientvo.train.distributed import DistInfo, all_reduce_sum, barrier, reduc
 
 CHECKPOINT_DIR = "checkpoint"
 METRICS_FILE = "metrics.csv"
+#: written when the task stops a run early (its reason)
+STOPPED_FILE = "stopped.txt"
 WEIGHTS_FILE = "weights.safetensors"
 STATE_FILE = "state.json"
 #: large primes mixing (seed, step, sample) into one generator seed
@@ -64,6 +67,11 @@ class TrainingTask(Protocol):
         metrics to log (e.g. validation)."""
         ...
 
+    def stop_reason(self) -> str | None:
+        """Why training must stop now (checked after every step; the same on every
+        process), or None to go on."""
+        ...
+
     def state(self) -> dict[str, Any]: ...
 
     def load_state(self, state: dict[str, Any]) -> None: ...
@@ -79,6 +87,8 @@ class RunResult:
     steps_done: int
     skipped_steps: int
     seconds: float
+    #: why the task stopped the run early (its checkpoint kept, no weights file), if it did
+    stopped: str | None = None
 
 
 #: torch's OneCycleLR peaks at step (warm-up steps − 1) and divides by that: a warm-up of
@@ -279,10 +289,17 @@ def _train(
         if progress is not None and info.is_main:
             progress(step + 1, config.steps, metrics)
         done = step + 1
-        if done % config.checkpoint_every == 0 or done == end:
+        reason = task.stop_reason()
+        if done % config.checkpoint_every == 0 or done == end or reason is not None:
             if info.is_main:
                 _save_checkpoint(run_dir, model, optimizer, scheduler, task, done, skipped)
             barrier(info)
+        if reason is not None:
+            if info.is_main:
+                text = f"stopped after step {done}: {reason}\n"
+                atomic_write_text(run_dir / STOPPED_FILE, text)
+            seconds = time.perf_counter() - tic
+            return RunResult(run_dir / WEIGHTS_FILE, done, skipped, seconds, stopped=reason)
     done = end
     weights = run_dir / WEIGHTS_FILE
     if info.is_main and done == config.steps:

@@ -92,6 +92,9 @@ class PretrainTask:
     def after_step(self, step: int, metrics: dict[str, float]) -> dict[str, float]:
         return {}
 
+    def stop_reason(self) -> str | None:
+        return None
+
     def state(self) -> dict[str, Any]:
         return {}
 
@@ -182,6 +185,21 @@ def validation_ate(
     return float(np.mean(errors)) if errors else math.nan
 
 
+@dataclass(frozen=True)
+class TrainingMonitor:
+    """A measurement of the model every ``every`` steps (and after the last), logged with
+    the step's metrics, and the rule that stops training on it: ``stop`` returns the reason,
+    or None. Run on every process (it must give the same result on each)."""
+
+    every: int
+    measure: Callable[[SalientVONet], dict[str, float]]
+    stop: Callable[[dict[str, float]], str | None]
+
+    def __post_init__(self) -> None:
+        if self.every < 1:
+            raise ValueError("a monitor needs every >= 1")
+
+
 class PoseTask:
     def __init__(
         self,
@@ -191,9 +209,12 @@ class PoseTask:
         validation: list[ImageSequence],
         info: DistInfo,
         photos: str | os.PathLike[str] | None = None,
+        monitor: TrainingMonitor | None = None,
     ) -> None:
         self.model = model
         self.config = config
+        self.monitor = monitor
+        self._stop: str | None = None
         self.photo_flow: PretrainTask | None = None
         if config.photo_flow is not None:
             if photos is None:
@@ -244,7 +265,20 @@ class PoseTask:
         due = every > 0 and ((step + 1) % every == 0 or last)
         if self.validation and due and self.info.is_main:
             extra["val_ate"] = validation_ate(self.model, self.validation, self.config)
+        monitor = self.monitor
+        if monitor is not None and ((step + 1) % monitor.every == 0 or last):
+            was_training = self.model.training
+            try:
+                with torch.no_grad():
+                    measured = monitor.measure(self.model.eval())
+            finally:
+                self.model.train(was_training)
+            extra.update(measured)
+            self._stop = monitor.stop(measured)
         return extra
+
+    def stop_reason(self) -> str | None:
+        return self._stop
 
     def state(self) -> dict[str, Any]:
         s = asdict(self.schedule)
@@ -384,9 +418,11 @@ def run_pose_stage(
     device: torch.device | str = "cpu",
     stop_after: int | None = None,
     photos: str | os.PathLike[str] | None = None,
+    monitor: TrainingMonitor | None = None,
 ) -> RunResult:
     """Pose-only training (``stage="pose"``) or salient refining (``"refine"``);
-    ``photos`` feeds the recipe's photo flow term, where it has one."""
+    ``photos`` feeds the recipe's photo flow term, where it has one; ``monitor`` measures
+    the model during training and may stop it (:class:`TrainingMonitor`)."""
     info = info or DistInfo()
     settings = recipe.pose if stage == "pose" else recipe.refine
     sequences = read_training_sequences(data)
@@ -395,7 +431,7 @@ def run_pose_stage(
     if any(s.image_paths[0].resolve() in train_names for s in held_out):
         raise TrainingError("a validation sequence is also a training sequence")
     model = _initial_model(recipe, init, settings.optim.seed).to(device)
-    task = PoseTask(model, settings, sequences, held_out, info, photos)
+    task = PoseTask(model, settings, sequences, held_out, info, photos, monitor)
     run_dir = Path(out)
     if info.is_main:
         _write_run_files(run_dir, recipe, stage, settings, task, init, resume)
