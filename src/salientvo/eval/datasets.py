@@ -13,6 +13,7 @@ from salientvo.data.folder import FOLDER_CALIBRATION, read_image_folder
 from salientvo.data.kitti import read_kitti
 from salientvo.data.oivio import is_oivio_sequence, read_oivio
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
+from salientvo.data.sevenscenes import is_sevenscenes_sequence, read_sevenscenes
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.data.tum import read_tum
 
@@ -26,6 +27,8 @@ class Dataset(StrEnum):
     OIVIO = "oivio"
     #: plain folders: images/ (or images), calib.txt, groundtruth.txt (TUM), timestamps.txt
     FOLDER = "folder"
+    #: Microsoft 7-Scenes: frame-NNNNNN.color.jpg / .pose.txt, camera-intrinsics.txt
+    SEVENSCENES = "7scenes"
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,7 @@ def sequence_folders(
         Dataset.TUM: (lambda p: (p / "rgb.txt").is_file(), read_tum),
         Dataset.OIVIO: (is_oivio_sequence, read_oivio),
         Dataset.FOLDER: (lambda p: (p / FOLDER_CALIBRATION).is_file(), read_image_folder),
+        Dataset.SEVENSCENES: (is_sevenscenes_sequence, read_sevenscenes),
     }
     marker, reader = markers[dataset]
     folders, single = _children(root, marker)
