@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from _common import SEQUENCES
+from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.eval.config import EvalConfig
-from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
 from salientvo.train.loop import WEIGHTS_FILE

@@ -24,11 +24,11 @@ import torch
 
 from _common import SEQUENCES
 from salientvo.cli.demo import demo_config
+from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.data.synthetic.effects import EffectsConfig
 from salientvo.data.synthetic.sequence import render_sequence
 from salientvo.data.tartanair import read_tartanair
 from salientvo.eval.config import EvalConfig
-from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
 

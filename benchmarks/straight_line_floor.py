@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 
 from _common import SEQUENCES
-from salientvo.eval.datasets import Dataset, find_sequences
+from salientvo.data.datasets import Dataset, find_sequences
 
 CASES = [
     ("tartanair_hospital_p000", Dataset.TARTANAIR, "tartanair_hospital_p000"),

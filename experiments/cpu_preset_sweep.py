@@ -16,8 +16,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from _common import SEQUENCES
+from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.eval.config import EvalConfig
-from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
 from salientvo.train.clips import read_training_sequences

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from _common import SEQUENCES
+from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.data.sequence import ImageSequence
 from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
-from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.nn.grid import FEATURE_STRIDE
 
 SHARED_SEQUENCES = (

@@ -41,10 +41,10 @@ import torch
 import torch.nn.functional as F
 
 from _common import benchmark_sequences, rotation_rpe_deg
+from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
 from salientvo.data.transform import ResizeCrop
-from salientvo.eval.datasets import Dataset, find_sequences
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.nn.correlation import ZERO_BORDER

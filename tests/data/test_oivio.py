@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from salientvo.data.datasets import Dataset, find_sequences, sequence_folders
 from salientvo.data.oivio import find_platform, read_oivio, read_positions
 from salientvo.data.sequence import DatasetFormatError, GroundTruthKind
-from salientvo.eval.datasets import Dataset, find_sequences, sequence_folders
 
 FRAME_NS = 33_333_333  # 30 Hz
 START_NS = 1_565_000_000_000_000_000

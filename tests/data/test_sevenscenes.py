@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.data.images import write_png
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.data.sevenscenes import SEVENSCENES_FPS, read_sevenscenes
-from salientvo.eval.datasets import Dataset, find_sequences
 
 K = "5.2e+02 0 3.1e+02\n0 5.3e+02 2.4e+02\n0 0 1\n"
 

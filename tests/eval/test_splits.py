@@ -4,8 +4,8 @@ from dataclasses import fields
 
 import pytest
 
+from salientvo.data.datasets import Dataset
 from salientvo.eval.config import EvalConfig
-from salientvo.eval.datasets import Dataset
 from salientvo.eval.splits import PAPER_PROTOCOLS, SplitError, protocol
 from salientvo.vo.config import PRESETS
 

@@ -22,9 +22,9 @@ from pathlib import Path
 import torch
 
 from salientvo.cli.runtime import deterministic_cuda
+from salientvo.data.datasets import Dataset, find_sequences, sequence_folders
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
 from salientvo.eval.config import EvalConfig, Method
-from salientvo.eval.datasets import Dataset, find_sequences, sequence_folders
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import RunRecord, run_benchmark
 from salientvo.eval.splits import SPLITS, DatasetProtocol, SplitError, protocol

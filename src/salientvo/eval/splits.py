@@ -32,9 +32,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from salientvo.data.datasets import Dataset
 from salientvo.data.oivio import POSITION_MAX_DIFF_S
 from salientvo.data.transform import ResizeCrop
-from salientvo.eval.datasets import Dataset
 from salientvo.geometry.metrics import DEFAULT_MAX_DIFF_S
 
 PAPER_SPLIT = "paper"

@@ -36,6 +36,53 @@ class TrainingClip:
     frames: tuple[int, ...]
 
 
+#: a frame takes the ground-truth pose nearest to it in time within this many seconds
+#: (layouts whose ground truth is not one pose per frame: TUM, EuRoC, the image folder)
+POSE_ASSOCIATION_MAX_DIFF_S = 0.02
+
+
+@dataclass(frozen=True)
+class PosedSequence:
+    """A sequence's frames that have a pose, as the pose stages read them: ``frames``
+    indexes ``sequence.image_paths``; ``T_world_cam`` (F,) are their poses."""
+
+    sequence: ImageSequence
+    frames: tuple[int, ...]
+    T_world_cam: SE3
+
+    @property
+    def name(self) -> str:
+        return self.sequence.name
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+def posed_frames(
+    sequence: ImageSequence, max_diff: float = POSE_ASSOCIATION_MAX_DIFF_S
+) -> PosedSequence:
+    """The frames of ``sequence`` with a pose: all of them where the ground truth has one
+    pose per frame at the frame's timestamp, else those whose timestamp has a ground-truth
+    pose within ``max_diff`` seconds (the nearest). Frames without one are never used."""
+    gt = sequence.ground_truth
+    if gt is None:
+        raise DatasetFormatError(f"{sequence.name}: the sequence has no ground-truth poses")
+    stamps = torch.as_tensor(sequence.timestamps, dtype=torch.float64)
+    if len(gt) == len(sequence) and torch.allclose(gt.timestamps, stamps, rtol=0, atol=1e-9):
+        frames, poses = tuple(range(len(sequence))), gt.T_world_cam
+    else:
+        nearest = torch.searchsorted(gt.timestamps, stamps).clamp(1, len(gt) - 1)
+        before, after = gt.timestamps[nearest - 1], gt.timestamps[nearest]
+        take_before = (stamps - before).abs() <= (after - stamps).abs()
+        index = torch.where(take_before, nearest - 1, nearest) if len(gt) > 1 else nearest * 0
+        close = (gt.timestamps[index] - stamps).abs() <= max_diff
+        frames = tuple(int(i) for i in torch.nonzero(close).flatten())
+        poses = gt.T_world_cam[index[close]]
+    if not bool(torch.isfinite(poses.data).all()):
+        raise DatasetFormatError(f"{sequence.name}: the ground truth holds non-finite poses")
+    return PosedSequence(sequence, frames, SE3(poses.data.to(torch.float64)))
+
+
 def read_training_sequences(root: str | os.PathLike[str]) -> list[ImageSequence]:
     """Every TartanAir-layout sequence with poses under ``root`` (the renderer's output or
     real TartanAir)."""
