@@ -14,7 +14,7 @@ import torch
 from salientvo.geometry.align import AlignmentError
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory
-from salientvo.train.clips import read_training_sequences
+from salientvo.train.clips import find_posed_sequences
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
 
@@ -39,7 +39,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("weights", type=Path, nargs="+")
     args = parser.parse_args()
-    sequences = read_training_sequences(args.val)
+    sequences = find_posed_sequences(args.val)
     print("| weights | " + " | ".join(s.name for s in sequences) + " |")
     print("|---|" + "---|" * len(sequences))
     for w in args.weights:

@@ -20,7 +20,7 @@ from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.eval.config import EvalConfig
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
-from salientvo.train.clips import read_training_sequences
+from salientvo.train.clips import find_posed_sequences
 from salientvo.vo.config import CPU_PRESET, PRESETS
 from salientvo.vo.factory import PRESET_NETWORKS
 
@@ -47,7 +47,7 @@ def main() -> None:
             find_sequences(Dataset.KITTI, SEQUENCES / "kitti_odometry_06_first51/sequences/06"),
             (612, 184),
         ),
-        (read_training_sequences(args.val), None),
+        (find_posed_sequences(args.val), None),
     ]
     header = None
     for i, (label, config) in enumerate(VARIANTS.items()):

@@ -28,7 +28,7 @@ import torch
 from _common import benchmark_sequences
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.update import UpdateOutput
-from salientvo.train.clips import load_clip, pose_distance_matrix, sample_clip_frames
+from salientvo.train.clips import load_clip, pose_distance_matrix, posed_frames, sample_clip_frames
 from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.losses import ScaleMode
 from salientvo.train.recipes import SMALL_RECIPE
@@ -57,11 +57,10 @@ def probe(
     losses, rotations, scales = [], [], []
     try:
         for c in range(clips):
-            sequence = sequences[c % len(sequences)]
-            assert sequence.ground_truth is not None
-            distances = pose_distance_matrix(sequence.ground_truth.T_world_cam)
+            posed = posed_frames(sequences[c % len(sequences)])
+            distances = pose_distance_matrix(posed.T_world_cam)
             frames = sample_clip_frames(distances, config.clip, rng)
-            clip = load_clip(sequence, frames, config.clip, None, rng)
+            clip = load_clip(posed, frames, config.clip, None, rng)
             generator = torch.Generator().manual_seed(c)
             out = pose_unroll_loss(model, clip, config, ScaleMode.UMEYAMA, generator)
             losses.append(float(out.total))

@@ -57,7 +57,7 @@ def clip(sequence_root: Path):
     sequence = read_training_sequences(sequence_root / "train")[0]
     config = MICRO_RECIPE.pose
     rng = np.random.default_rng(0)
-    distances = pose_distance_matrix(sequence.ground_truth.T_world_cam)
+    distances = pose_distance_matrix(sequence.T_world_cam)
     frames = sample_clip_frames(distances, config.clip, rng)
     return load_clip(sequence, frames, config.clip, config.augment, rng)
 

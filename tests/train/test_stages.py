@@ -18,9 +18,11 @@ import torch
 from safetensors.torch import load_file
 
 from salientvo.cli.main import main
+from salientvo.data.sequence import DatasetFormatError
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
+from salientvo.data.tartanair import read_tartanair
 from salientvo.nn.network import random_network
-from salientvo.train.clips import read_training_sequences
+from salientvo.train.clips import DataSource, read_training_sequences
 from salientvo.train.config import PerturbedStart, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import WEIGHTS_FILE, TrainingError
@@ -401,3 +403,56 @@ def test_the_flow_gate_stops_a_network_that_corrects_no_flow(tmp_path: Path, cap
     said = capsys.readouterr().out
     assert "stopped after step 2: flow gate: a 4-pixel displacement is left at" in said
     assert (tmp_path / "run" / "stopped.txt").is_file()
+
+
+def _as_sevenscenes(tartanair: Path, out: Path, every: int = 1) -> Path:
+    """A rendered sequence rewritten in 7-Scenes' layout (every ``every``-th pose kept:
+    the others are tracking failures)."""
+    seq = read_tartanair(tartanair)
+    out.mkdir(parents=True)
+    fx, fy, cx, cy = seq.calibration.intrinsics
+    np.savetxt(out / "camera-intrinsics.txt", [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    matrices = seq.ground_truth.T_world_cam.matrix().numpy()
+    for i, path in enumerate(seq.image_paths):
+        shutil.copyfile(path, out / f"frame-{i:06d}.color{path.suffix}")
+        pose = matrices[i] if i % every == 0 else np.full((4, 4), np.inf)
+        np.savetxt(out / f"frame-{i:06d}.pose.txt", pose)
+    return out
+
+
+def test_training_reads_other_layouts_and_mixes_sources_by_weight(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    kitchen = _as_sevenscenes(sequence_root / "train" / "a_room", tmp_path / "7s" / "kitchen")
+    recipe = _short(steps=2)
+    sources = [DataSource(sequence_root / "train"), DataSource(tmp_path / "7s", weight=3.0)]
+    run_pose_stage(recipe, "pose", sources, tmp_path / "run")
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    names = [s["name"] for s in manifest["sequences"]]
+    assert names == ["a_room", "b_corridor", "kitchen"]
+    assert manifest["sequences"][2]["folder"] == str(kitchen.parent)
+    # the 7-Scenes source gets 3/4 of the clips
+    sequences = read_training_sequences(sequence_root / "train")
+    sequences += read_training_sequences(tmp_path / "7s")
+    task = PoseTask(
+        random_network(MICRO_RECIPE.network),
+        recipe.pose,
+        sequences,
+        [],
+        DistInfo(),
+        sources=[0, 0, 1],
+        weights=[1.0, 3.0],
+    )
+    rng = np.random.default_rng(0)
+    picks = np.bincount([task.pick_sequence(rng) for _ in range(2000)], minlength=3)
+    assert picks[2] / 2000 == pytest.approx(0.75, abs=0.03)
+    assert picks[0] / 2000 == pytest.approx(0.125, abs=0.03)
+
+
+def test_a_sequence_with_too_few_posed_frames_is_an_error_naming_it(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    _as_sevenscenes(sequence_root / "train" / "a_room", tmp_path / "7s" / "sparse", every=5)
+    with pytest.raises(DatasetFormatError, match=r"sparse: 5 of its 24 frames have a pose"):
+        run_pose_stage(_short(steps=2), "pose", tmp_path / "7s", tmp_path / "run")
+    assert not (tmp_path / "run").exists()

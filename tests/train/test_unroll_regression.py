@@ -26,7 +26,7 @@ from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
 from salientvo.models import shipped_weights
 from salientvo.nn.network import load_weights
-from salientvo.train.clips import load_clip, pose_distance_matrix, sample_clip_frames
+from salientvo.train.clips import load_clip, pose_distance_matrix, posed_frames, sample_clip_frames
 from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.losses import ScaleMode
 from salientvo.train.recipes import SMALL_RECIPE
@@ -86,10 +86,9 @@ def _loss_and_gradient(sequence, config: PoseStageConfig, mode: ScaleMode) -> di
     model = load_weights(shipped_weights(SMALL_RECIPE.network))
     model.train()
     rng = np.random.default_rng(CLIP_SEED)
-    frames = sample_clip_frames(
-        pose_distance_matrix(sequence.ground_truth.T_world_cam), config.clip, rng
-    )
-    clip = load_clip(sequence, frames, config.clip, config.augment, rng)
+    posed = posed_frames(sequence)
+    frames = sample_clip_frames(pose_distance_matrix(posed.T_world_cam), config.clip, rng)
+    clip = load_clip(posed, frames, config.clip, config.augment, rng)
     generator = torch.Generator().manual_seed(CLIP_SEED)
     out = pose_unroll_loss(model, clip, config, mode, generator)
     out.total.backward()

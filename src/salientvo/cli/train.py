@@ -19,7 +19,7 @@ from salientvo.data.images import ImageReadError
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
 from salientvo.nn.network import WeightsError
-from salientvo.train.clips import read_training_sequences
+from salientvo.train.clips import DataSource, find_posed_sequences
 from salientvo.train.distributed import init_from_env
 from salientvo.train.loop import TrainingError
 from salientvo.train.recipes import RECIPES, Recipe, with_seed
@@ -57,8 +57,11 @@ def add_parser(
     p.add_argument(
         "--data",
         required=True,
-        type=Path,
-        help="pretrain: a folder of photos; pose/refine: TartanAir-layout sequences with poses",
+        action="append",
+        metavar="PATH[:WEIGHT]",
+        help="pretrain: a folder of photos; pose/refine: a folder of sequences with poses in "
+        "any layout salientvo eval reads (TartanAir, 7-Scenes, TUM, EuRoC, KITTI, OIVIO, "
+        "folder), repeatable, each with an optional sampling weight (default 1)",
     )
     p.add_argument("--out", required=True, type=Path, help="run folder")
     p.add_argument("--init", type=Path, default=None, help="start from these weights")
@@ -120,7 +123,7 @@ def flow_gate(validation: Path, every: int, max_px: float) -> TrainingMonitor:
     flow audit's updates (:func:`salientvo.eval.flow.flow_correction`, the CPU preset's
     patches) on the held-out sequences, logged as ``flow_residual_px``; above ``max_px``
     the run stops."""
-    sequences = read_training_sequences(validation)
+    sequences = find_posed_sequences(validation)
     config = FlowCorrectionConfig(offsets_px=(GATE_OFFSET_PX,))
 
     def measure(model) -> dict[str, float]:
@@ -159,9 +162,11 @@ def main(args: argparse.Namespace) -> int:
         device = _device(args.device)
         info = init_from_env(device)
         if args.stage == "pretrain":
+            if len(args.data) != 1:
+                raise TrainingError("pretrain reads one folder of photos (one --data)")
             result = run_pretrain(
                 recipe,
-                args.data,
+                Path(args.data[0]),
                 args.out,
                 args.init,
                 args.resume,
@@ -179,7 +184,7 @@ def main(args: argparse.Namespace) -> int:
             result = run_pose_stage(
                 recipe,
                 args.stage,
-                args.data,
+                [DataSource.parse(text) for text in args.data],
                 args.out,
                 args.init,
                 args.resume,

@@ -7,6 +7,7 @@ Depth files, where a sequence has them, are never read.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,9 +16,10 @@ import cv2
 import numpy as np
 import torch
 
+from salientvo.data.datasets import Dataset, sequence_folders
+from salientvo.data.folder import FramePreparer
 from salientvo.data.images import jitter_colour, read_rgb
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
-from salientvo.data.tartanair import find_tartanair_sequences, read_tartanair
 from salientvo.data.transform import ResizeCrop
 from salientvo.geometry.lie import SE3
 from salientvo.train.config import AugmentConfig, ClipConfig
@@ -83,15 +85,73 @@ def posed_frames(
     return PosedSequence(sequence, frames, SE3(poses.data.to(torch.float64)))
 
 
-def read_training_sequences(root: str | os.PathLike[str]) -> list[ImageSequence]:
-    """Every TartanAir-layout sequence with poses under ``root`` (the renderer's output or
-    real TartanAir)."""
-    folders = find_tartanair_sequences(root)
-    sequences = [read_tartanair(f) for f in folders]
-    sequences = [s for s in sequences if s.ground_truth is not None]
-    if not sequences:
-        raise DatasetFormatError(f"{root}: no TartanAir-layout sequences with poses found")
-    return sequences
+#: the layouts training data is looked for in, in this order (the first that has
+#: sequences under a folder is its layout)
+TRAINING_LAYOUTS = (
+    Dataset.TARTANAIR,
+    Dataset.SEVENSCENES,
+    Dataset.TUM,
+    Dataset.EUROC,
+    Dataset.KITTI,
+    Dataset.OIVIO,
+    Dataset.FOLDER,
+)
+
+
+@dataclass(frozen=True)
+class DataSource:
+    """A folder of training sequences (any layout the readers know) and its sampling
+    weight: a clip comes from this source with probability weight / total weight."""
+
+    path: Path
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (self.weight > 0 and math.isfinite(self.weight)):
+            raise ValueError(f"{self.path}: a source's weight must be positive")
+
+    @staticmethod
+    def parse(text: str) -> DataSource:
+        """``PATH`` or ``PATH:WEIGHT``."""
+        path, sep, weight = text.rpartition(":")
+        if sep and path:
+            try:
+                value = float(weight)
+            except ValueError:  # a colon in the path itself
+                return DataSource(Path(text))
+            return DataSource(Path(path), value)
+        return DataSource(Path(text))
+
+
+def find_posed_sequences(root: str | os.PathLike[str]) -> list[ImageSequence]:
+    """The sequences under ``root`` (or ``root`` itself) in the first of
+    ``TRAINING_LAYOUTS`` that has any; an error naming the folder when none does."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetFormatError(f"{root}: training data folder not found")
+    for dataset in TRAINING_LAYOUTS:
+        found = sequence_folders(dataset, root)
+        if found.folders:
+            return [found.reader(f) for f in found.folders]
+    layouts = ", ".join(d.value for d in TRAINING_LAYOUTS)
+    raise DatasetFormatError(f"{root}: no sequences in a known layout ({layouts})")
+
+
+def read_training_sequences(
+    root: str | os.PathLike[str], min_frames: int = 2
+) -> list[PosedSequence]:
+    """The posed frames (:func:`posed_frames`) of every sequence under ``root``; every
+    sequence must have poses for at least ``min_frames`` frames (an error naming it)."""
+    out = []
+    for sequence in find_posed_sequences(root):
+        posed = posed_frames(sequence)
+        if len(posed) < min_frames:
+            raise DatasetFormatError(
+                f"{sequence.image_paths[0].parent}: {len(posed)} of its {len(sequence)} frames "
+                f"have a pose; training needs at least {min_frames}"
+            )
+        out.append(posed)
+    return out
 
 
 def pose_distance_matrix(T_world_cam: SE3) -> np.ndarray:
@@ -131,15 +191,20 @@ def sample_clip_frames(
 def resize_with_intrinsics(
     rgb: np.ndarray, intrinsics: tuple[float, float, float, float], height: int, width: int
 ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
-    """Resize to (height, width) (area interpolation when shrinking), with the intrinsics
-    of :class:`~salientvo.data.transform.ResizeCrop`."""
+    """Scale to cover (height, width) and crop the rest evenly from both sides (area
+    interpolation when shrinking), with the intrinsics that follow
+    (:class:`~salientvo.data.transform.ResizeCrop`'s conventions). A frame of the target's
+    aspect ratio is only resized."""
     h, w = rgb.shape[:2]
-    shrink = width < w or height < h
+    scale = max(width / w, height / h)
+    rw, rh = max(width, round(w * scale)), max(height, round(h * scale))
+    shrink = rw < w or rh < h
     interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
-    out = (
-        cv2.resize(rgb, (width, height), interpolation=interp) if (w, h) != (width, height) else rgb
-    )
-    return out, ResizeCrop((width, height)).intrinsics(intrinsics, w, h)
+    out = cv2.resize(rgb, (rw, rh), interpolation=interp) if (w, h) != (rw, rh) else rgb
+    dx, dy = (rw - width) // 2, (rh - height) // 2
+    out = np.ascontiguousarray(out[dy : dy + height, dx : dx + width])
+    fx, fy, cx, cy = ResizeCrop((rw, rh)).intrinsics(intrinsics, w, h)
+    return out, (fx, fy, cx - dx, cy - dy)
 
 
 def photometric_augment(
@@ -156,34 +221,39 @@ def photometric_augment(
 
 
 def load_clip(
-    sequence: ImageSequence,
+    posed: PosedSequence,
     frames: list[int],
     config: ClipConfig,
     augment: AugmentConfig | None,
     rng: np.random.Generator,
 ) -> TrainingClip:
+    """The clip of the posed frames ``frames`` (indices into ``posed``): undistorted,
+    resized and cropped to the clip size, photometrically augmented, with their poses."""
+    sequence = posed.sequence
+    prepare = FramePreparer(sequence.calibration)
     images = []
     intrinsics = sequence.calibration.intrinsics
     for f in frames:
-        rgb, K = resize_with_intrinsics(
-            read_rgb(sequence.image_paths[f]), intrinsics, config.height, config.width
-        )
+        path = sequence.image_paths[posed.frames[f]]
+        rgb = read_rgb(path)
+        if any(sequence.calibration.distortion):
+            rgb = prepare(rgb, str(path))
+        rgb, K = resize_with_intrinsics(rgb, intrinsics, config.height, config.width)
         images.append(rgb)
     stack = np.stack(images).astype(np.float32) / 255.0
     if augment is not None:
         stack = photometric_augment(stack, augment, rng)
     tensor = torch.from_numpy(stack * 255.0).permute(0, 3, 1, 2).contiguous()
-    assert sequence.ground_truth is not None
-    T = sequence.ground_truth.T_world_cam[torch.as_tensor(frames)]
+    T = posed.T_world_cam[torch.as_tensor(frames)]
     return TrainingClip(
         images=tensor,
         intrinsics=torch.tensor(K, dtype=torch.float32),
         T_world_cam=SE3(T.data.to(torch.float64)),
         sequence=sequence.name,
-        frames=tuple(frames),
+        frames=tuple(posed.frames[f] for f in frames),
     )
 
 
-def sequence_files(sequence: ImageSequence) -> list[Path]:
+def sequence_files(posed: PosedSequence) -> list[Path]:
     """The files a clip of this sequence may read (for the training manifest)."""
-    return list(sequence.image_paths)
+    return [posed.sequence.image_paths[f] for f in posed.frames]

@@ -23,12 +23,14 @@ import numpy as np
 import torch
 
 from salientvo.data.homography import HomographyDataset
-from salientvo.data.sequence import DatasetFormatError, ImageSequence
+from salientvo.data.sequence import DatasetFormatError
 from salientvo.geometry.align import AlignmentError
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory, atomic_write_text
 from salientvo.nn.network import SalientVONet, load_weights, random_network
 from salientvo.train.clips import (
+    DataSource,
+    PosedSequence,
     load_clip,
     pose_distance_matrix,
     read_training_sequences,
@@ -143,27 +145,27 @@ class ScaleSchedule:
         self.switched_at = step + 1
 
 
-def _sequence_ate(model: SalientVONet, seq: ImageSequence, config: PoseStageConfig) -> float:
-    count = min(len(seq), config.validation_frames)
+def _sequence_ate(model: SalientVONet, posed: PosedSequence, config: PoseStageConfig) -> float:
+    count = min(len(posed), config.validation_frames)
     predictor = NetworkPredictor(
         model, CPU_PRESET.patches_per_frame, salient=True, nms_radius=CPU_PRESET.nms_radius
     )
     vo = VisualOdometry(predictor, CPU_PRESET)
+    seq = posed.sequence
     try:
         for i in range(count):
             rgb, K = resize_with_intrinsics(
-                seq.image(i), seq.calibration.intrinsics, config.clip.height, config.clip.width
+                seq.image(posed.frames[i]),
+                seq.calibration.intrinsics,
+                config.clip.height,
+                config.clip.width,
             )
             image = torch.from_numpy(rgb).permute(2, 0, 1).contiguous()
             vo.track(image, float(i), torch.tensor(K))
         estimate = vo.finish()
     except (ValueError, RuntimeError):
         return math.nan
-    if seq.ground_truth is None:
-        raise DatasetFormatError(f"validation sequence {seq.name} has no poses")
-    reference = Trajectory(
-        torch.arange(count, dtype=torch.float64), seq.ground_truth.T_world_cam[:count]
-    )
+    reference = Trajectory(torch.arange(count, dtype=torch.float64), posed.T_world_cam[:count])
     try:
         return absolute_trajectory_error(reference, estimate).translation.rmse
     except AlignmentError:  # e.g. every frame posed at the start: not a number
@@ -171,7 +173,7 @@ def _sequence_ate(model: SalientVONet, seq: ImageSequence, config: PoseStageConf
 
 
 def validation_ate(
-    model: SalientVONet, sequences: list[ImageSequence], config: PoseStageConfig
+    model: SalientVONet, sequences: list[PosedSequence], config: PoseStageConfig
 ) -> float:
     """Mean ATE (Sim3) of the odometry (CPU preset, salient patches) over the first
     ``validation_frames`` frames of each held-out sequence, at the clip resolution."""
@@ -205,12 +207,16 @@ class PoseTask:
         self,
         model: SalientVONet,
         config: PoseStageConfig,
-        sequences: list[ImageSequence],
-        validation: list[ImageSequence],
+        sequences: list[PosedSequence],
+        validation: list[PosedSequence],
         info: DistInfo,
         photos: str | os.PathLike[str] | None = None,
         monitor: TrainingMonitor | None = None,
+        sources: list[int] | None = None,
+        weights: list[float] | None = None,
     ) -> None:
+        """``sources[k]``: the data source of sequence k, ``weights[i]``: source i's
+        sampling weight (default: one source)."""
         self.model = model
         self.config = config
         self.monitor = monitor
@@ -222,14 +228,29 @@ class PoseTask:
             self.photo_flow = PretrainTask(
                 model, config.photo_flow.stage, photos, config.optim.batch_size
             )
-        usable = [s for s in sequences if len(s) >= config.clip.frames]
-        if not usable:
+        sources = sources or [0] * len(sequences)
+        weights = weights or [1.0]
+        kept = [(p, i) for p, i in zip(sequences, sources, strict=True)]
+        kept = [(p, i) for p, i in kept if len(p) >= config.clip.frames]
+        if not kept:
             raise DatasetFormatError(
-                f"no training sequence has the {config.clip.frames} frames a clip needs"
+                f"no training sequence has the {config.clip.frames} posed frames a clip needs"
             )
-        self.sequences = usable
+        self.sequences = [p for p, _ in kept]
+        #: per source, the positions of its usable sequences in ``self.sequences``
+        self.by_source = [
+            [k for k, (_, i) in enumerate(kept) if i == n] for n in range(len(weights))
+        ]
+        missing = [n for n, members in enumerate(self.by_source) if not members]
+        if missing:
+            raise DatasetFormatError(
+                f"data source {missing[0] + 1} has no sequence with the {config.clip.frames} "
+                "posed frames a clip needs"
+            )
+        total = sum(weights)
+        self.source_weights = [w / total for w in weights]
         self.validation = validation
-        self.distances = [pose_distance_matrix(s.ground_truth.T_world_cam) for s in usable]
+        self.distances = [pose_distance_matrix(p.T_world_cam) for p in self.sequences]
         self.schedule = ScaleSchedule()
         self.info = info
 
@@ -242,9 +263,17 @@ class PoseTask:
         skip = {id(p) for e in self.config.frozen_encoders for p in frozen[e].parameters()}
         return [p for p in self.model.parameters() if id(p) not in skip]
 
+    def pick_sequence(self, rng: np.random.Generator) -> int:
+        """A clip's sequence: a source by its weight, then one of its sequences."""
+        if len(self.by_source) == 1:
+            return int(rng.integers(len(self.sequences)))
+        source = int(rng.choice(len(self.by_source), p=self.source_weights))
+        members = self.by_source[source]
+        return members[int(rng.integers(len(members)))]
+
     def sample_loss(self, step: int, sample: int, generator: torch.Generator) -> SampleLoss:
         rng = np.random.default_rng([self.config.optim.seed, step, sample])
-        k = int(rng.integers(len(self.sequences)))
+        k = self.pick_sequence(rng)
         frames = sample_clip_frames(self.distances[k], self.config.clip, rng)
         clip = load_clip(self.sequences[k], frames, self.config.clip, self.config.augment, rng)
         out = pose_unroll_loss(self.model, clip, self.config, self.schedule.mode, generator)
@@ -289,10 +318,14 @@ class PoseTask:
         self.schedule = ScaleSchedule(**{**state, "mode": ScaleMode(state["mode"])})
 
     def manifest(self) -> dict[str, Any]:
-        def describe(seqs: list[ImageSequence]) -> list[dict[str, Any]]:
+        def describe(seqs: list[PosedSequence]) -> list[dict[str, Any]]:
             return [
-                {"name": s.name, "folder": str(s.image_paths[0].parent.parent), "frames": len(s)}
-                for s in seqs
+                {
+                    "name": p.name,
+                    "folder": str(p.sequence.image_paths[0].parent.parent),
+                    "frames": len(p),
+                }
+                for p in seqs
             ]
 
         manifest = {"sequences": describe(self.sequences), "validation": describe(self.validation)}
@@ -408,7 +441,7 @@ def run_pretrain(
 def run_pose_stage(
     recipe: Recipe,
     stage: str,
-    data: str | os.PathLike[str],
+    data: str | os.PathLike[str] | DataSource | list[DataSource],
     out: str | os.PathLike[str],
     init: str | os.PathLike[str] | None = None,
     resume: bool = False,
@@ -421,17 +454,27 @@ def run_pose_stage(
     monitor: TrainingMonitor | None = None,
 ) -> RunResult:
     """Pose-only training (``stage="pose"``) or salient refining (``"refine"``);
-    ``photos`` feeds the recipe's photo flow term, where it has one; ``monitor`` measures
-    the model during training and may stop it (:class:`TrainingMonitor`)."""
+    ``data`` is a folder of sequences in any layout the readers know, or data sources with
+    sampling weights (:class:`~salientvo.train.clips.DataSource`); ``photos`` feeds the
+    recipe's photo flow term, where it has one; ``monitor`` measures the model during
+    training and may stop it (:class:`TrainingMonitor`)."""
     info = info or DistInfo()
     settings = recipe.pose if stage == "pose" else recipe.refine
-    sequences = read_training_sequences(data)
+    if isinstance(data, DataSource):
+        data = [data]
+    sources = data if isinstance(data, list) else [DataSource(Path(data))]
+    sequences, source_of = [], []
+    for n, source in enumerate(sources):
+        found = read_training_sequences(source.path, settings.clip.frames)
+        sequences += found
+        source_of += [n] * len(found)
     held_out = read_training_sequences(validation) if validation is not None else []
-    train_names = {s.image_paths[0].resolve() for s in sequences}
-    if any(s.image_paths[0].resolve() in train_names for s in held_out):
+    train_names = {p.sequence.image_paths[0].resolve() for p in sequences}
+    if any(p.sequence.image_paths[0].resolve() in train_names for p in held_out):
         raise TrainingError("a validation sequence is also a training sequence")
     model = _initial_model(recipe, init, settings.optim.seed).to(device)
-    task = PoseTask(model, settings, sequences, held_out, info, photos, monitor)
+    weights = [source.weight for source in sources]
+    task = PoseTask(model, settings, sequences, held_out, info, photos, monitor, source_of, weights)
     run_dir = Path(out)
     if info.is_main:
         _write_run_files(run_dir, recipe, stage, settings, task, init, resume)
