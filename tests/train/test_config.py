@@ -7,7 +7,7 @@ from salientvo.train.recipes import MICRO_RECIPE, PAPER_RECIPE, RECIPES, SMALL_R
 
 
 def test_recipes_are_the_maintained_ones_keyed_by_their_names():
-    assert set(RECIPES) == {"paper", "small", "micro"}
+    assert set(RECIPES) == {"paper", "small", "finetune", "micro"}
     assert all(recipe.name == name for name, recipe in RECIPES.items())
 
 
@@ -19,6 +19,25 @@ def test_small_and_micro_are_derived_from_paper_where_they_do_not_say_otherwise(
         assert recipe.pose.ba == PAPER_RECIPE.pose.ba
         assert recipe.feature.temperature == PAPER_RECIPE.feature.temperature
     assert SMALL_RECIPE.pose.patch_lifetime == 8 < PAPER_RECIPE.pose.patch_lifetime == 13
+
+
+def test_finetune_differs_from_small_in_its_schedule_start_and_loss_only():
+    from salientvo.train.recipes import FINETUNE_RECIPE
+
+    for stage in ("pose", "refine"):
+        small, tuned = getattr(SMALL_RECIPE, stage), getattr(FINETUNE_RECIPE, stage)
+        assert tuned.optim.lr <= small.optim.lr and tuned.loss.epipolar_weight > 0
+        same = replace(
+            tuned,
+            optim=small.optim,
+            loss=small.loss,
+            head_grad_clip=None,
+            frozen_encoders=(),
+            start=None,
+            validate_every=small.validate_every,
+        )
+        assert same == small
+    assert FINETUNE_RECIPE.network == SMALL_RECIPE.network
 
 
 def test_string_choices_become_enums_and_unknown_ones_are_refused():

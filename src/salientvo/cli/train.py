@@ -18,6 +18,7 @@ from salientvo.cli.runtime import deterministic_cuda
 from salientvo.data.images import ImageReadError
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
+from salientvo.models import shipped_weights
 from salientvo.nn.network import WeightsError
 from salientvo.train.clips import DataSource, find_posed_sequences
 from salientvo.train.distributed import init_from_env
@@ -37,6 +38,8 @@ SHOWN = (
     "val_ate",
     "flow_residual_px",
 )
+#: ``--init`` value naming the shipped model
+SHIPPED = "shipped"
 #: the flow gate's start displacement (feature pixels)
 GATE_OFFSET_PX = 4.0
 
@@ -64,7 +67,12 @@ def add_parser(
         "folder), repeatable, each with an optional sampling weight (default 1)",
     )
     p.add_argument("--out", required=True, type=Path, help="run folder")
-    p.add_argument("--init", type=Path, default=None, help="start from these weights")
+    p.add_argument(
+        "--init",
+        default=None,
+        help="start from these weights (.safetensors), or 'shipped' for the shipped model of "
+        "the recipe's architecture",
+    )
     p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
     p.add_argument(
         "--val", type=Path, default=None, help="held-out sequences for validation ATE (pose)"
@@ -145,6 +153,17 @@ def flow_gate(validation: Path, every: int, max_px: float) -> TrainingMonitor:
     return TrainingMonitor(every=every, measure=measure, stop=stop)
 
 
+def _init_weights(init: str | None, recipe: Recipe) -> Path | None:
+    if init is None:
+        return None
+    if init != SHIPPED:
+        return Path(init)
+    shipped = shipped_weights(recipe.network)
+    if shipped is None:
+        raise TrainingError(f"--init shipped: no model of the '{recipe.name}' architecture ships")
+    return shipped
+
+
 def main(args: argparse.Namespace) -> int:
     recipe = args.recipes[args.recipe]
     if args.seed is not None:
@@ -159,6 +178,7 @@ def main(args: argparse.Namespace) -> int:
         bar.set_postfix({k: f"{metrics[k]:.3g}" for k in SHOWN if k in metrics})
 
     try:
+        init = _init_weights(args.init, recipe)
         device = _device(args.device)
         info = init_from_env(device)
         if args.stage == "pretrain":
@@ -168,7 +188,7 @@ def main(args: argparse.Namespace) -> int:
                 recipe,
                 Path(args.data[0]),
                 args.out,
-                args.init,
+                init,
                 args.resume,
                 info,
                 progress,
@@ -186,7 +206,7 @@ def main(args: argparse.Namespace) -> int:
                 args.stage,
                 [DataSource.parse(text) for text in args.data],
                 args.out,
-                args.init,
+                init,
                 args.resume,
                 args.val,
                 info,

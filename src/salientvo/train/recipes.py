@@ -1,7 +1,8 @@
 """Training recipes: the network architecture and the settings of every stage.
 
 ``paper`` has the paper's numbers (and what it inherits from DPVO); ``small`` trains the
-shipped CPU model on 2 CPU cores; ``micro`` runs in minutes, for tests. ``small`` and
+shipped CPU model on 2 CPU cores; ``finetune`` adapts a trained model to a user's posed
+recordings; ``micro`` runs in minutes, for tests. ``small`` and
 ``micro`` are derived from ``paper`` with :func:`dataclasses.replace`, never copied. The
 settings classes are in :mod:`salientvo.train.config`.
 """
@@ -13,12 +14,16 @@ from dataclasses import asdict, dataclass, replace
 
 from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.train.config import (
+    Encoder,
     HomographyStageConfig,
     OptimConfig,
+    PerturbedStart,
+    PoseLossConfig,
     PoseStageConfig,
     ScaleSwitchConfig,
     SubStage,
 )
+from salientvo.train.losses import PoseLossForm
 from salientvo.vo.config import CPU_PRESET
 
 
@@ -33,6 +38,14 @@ class Recipe:
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2, sort_keys=True, default=str)
+
+
+#: DPVO's clamp of the gradient reaching the δ and Σ heads
+DPVO_HEAD_GRAD_CLIP = 0.01
+#: weight of the epipolar term where a recipe uses it
+ANCHOR_WEIGHT = 0.1
+#: share of clips started at the identity where a recipe uses the disturbed start
+IDENTITY_START_SHARE = 0.25
 
 
 def _paper() -> Recipe:
@@ -166,4 +179,42 @@ def with_seed(recipe: Recipe, seed: int) -> Recipe:
     )
 
 
-RECIPES: dict[str, Recipe] = {r.name: r for r in (PAPER_RECIPE, SMALL_RECIPE, MICRO_RECIPE)}
+#: fine-tuning: a tenth of `small`'s pose learning rate, a few hundred steps
+FINETUNE_POSE_LR = 2e-5
+FINETUNE_POSE_STEPS = 300
+FINETUNE_REFINE_STEPS = 100
+
+
+def _finetune() -> Recipe:
+    """Adapting a trained model (``--init shipped`` or given weights) to a user's camera and
+    scenes from a few hundred clips of their posed recordings: `small`'s stages with a
+    small learning rate, the matching encoder kept as it is, the disturbed start (a quarter
+    of the clips from the identity) and the loss that keeps the flow (the scale inside the
+    autograd graph, DPVO's split of translation and rotation, the epipolar term, DPVO's
+    head gradient clamp; docs/experiments/anchored-pose-loss.md)."""
+    s = SMALL_RECIPE
+    loss = PoseLossConfig(
+        differentiable_scale=True, form=PoseLossForm.SPLIT, epipolar_weight=ANCHOR_WEIGHT
+    )
+
+    def adapted(stage: PoseStageConfig, steps: int) -> PoseStageConfig:
+        return replace(
+            stage,
+            optim=replace(stage.optim, steps=steps, lr=FINETUNE_POSE_LR, checkpoint_every=50),
+            loss=loss,
+            head_grad_clip=DPVO_HEAD_GRAD_CLIP,
+            frozen_encoders=(Encoder.MATCHING,),
+            start=PerturbedStart(identity_share=IDENTITY_START_SHARE),
+            validate_every=100,
+        )
+
+    pose = adapted(s.pose, FINETUNE_POSE_STEPS)
+    refine = adapted(s.refine, FINETUNE_REFINE_STEPS)
+    return replace(s, name="finetune", pose=pose, refine=refine)
+
+
+FINETUNE_RECIPE = _finetune()
+
+RECIPES: dict[str, Recipe] = {
+    r.name: r for r in (PAPER_RECIPE, SMALL_RECIPE, FINETUNE_RECIPE, MICRO_RECIPE)
+}
