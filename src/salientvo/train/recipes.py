@@ -191,7 +191,10 @@ def _finetune() -> Recipe:
     small learning rate, the matching encoder kept as it is, the disturbed start (a quarter
     of the clips from the identity) and the loss that keeps the flow (the scale inside the
     autograd graph, DPVO's split of translation and rotation, the epipolar term, DPVO's
-    head gradient clamp; docs/experiments/anchored-pose-loss.md)."""
+    head gradient clamp; docs/experiments/anchored-pose-loss.md). Measured on the shipped
+    model (docs/benchmarks.md, "Fine-tuning the shipped model"): it does not restore the flow
+    correction that model lacks, and costs accuracy elsewhere: evaluate on held-out
+    recordings of your camera before using the result."""
     s = SMALL_RECIPE
     loss = PoseLossConfig(
         differentiable_scale=True, form=PoseLossForm.SPLIT, epipolar_weight=ANCHOR_WEIGHT
