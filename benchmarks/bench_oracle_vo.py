@@ -31,9 +31,10 @@ from salientvo.data.synthetic.motion import MotionConfig
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
 from salientvo.eval.oracle import FlowOracle
-from salientvo.geometry.lie import SE3
-from salientvo.geometry.metrics import absolute_trajectory_error, relative_pose_error
-from salientvo.geometry.trajectory import Trajectory
+from salientvo.geometry.metrics import (
+    absolute_trajectory_error,
+    rotation_over_window,
+)
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import VisualOdometry
 
@@ -47,16 +48,6 @@ CASES = (
 )
 FRAMES = 100
 RPE_WINDOW = 5
-
-
-def rotation_rpe_deg(reference: Trajectory, estimate: Trajectory) -> tuple[float, float]:
-    """Mean rotation error over RPE_WINDOW frames (all pairs), and the reference's own mean
-    rotation over as many frames (the error of an estimate that never turns); rotations do
-    not depend on a global alignment, so none is applied."""
-    error = relative_pose_error(reference, estimate, RPE_WINDOW, "none", all_pairs=True)
-    still = Trajectory(reference.timestamps, SE3.identity(len(reference), dtype=torch.float64))
-    motion = relative_pose_error(reference, still, RPE_WINDOW, "none", all_pairs=True)
-    return error.rotation_deg.mean, motion.rotation_deg.mean
 
 
 def main() -> None:
@@ -95,7 +86,8 @@ def main() -> None:
                 )
             estimate = vo.finish()
             ate = absolute_trajectory_error(seq.ground_truth, estimate, "sim3").translation.rmse
-            rpe, motion = rotation_rpe_deg(seq.ground_truth, estimate)
+            rotation = rotation_over_window(seq.ground_truth, estimate, RPE_WINDOW)
+            rpe, motion = rotation.error_deg, rotation.motion_deg
             length = seq.ground_truth.path_length()
             name = "lights" if effects == LIGHTS_PRESET else "none"
             share = f"{100 * ate / length:.3f} %"

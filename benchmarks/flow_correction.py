@@ -25,8 +25,8 @@ from pathlib import Path
 
 import torch
 
-from _common import benchmark_sequences
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
+from salientvo.eval.tuning import benchmark_sequences
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
 

@@ -20,10 +20,10 @@ import argparse
 import math
 from pathlib import Path
 
-from _common import tuning_sequences
 from salientvo.eval.config import EvalConfig
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
+from salientvo.eval.tuning import tuning_sequences
 
 #: (translation, rotation) damping; the first is the reference (DPVO's)
 VARIANTS = ((0.5, 0.5), (0.7, 0.7), (0.9, 0.9), (0.9, 0.5), (1.0, 0.5))

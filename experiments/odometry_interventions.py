@@ -40,13 +40,13 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from _common import benchmark_sequences, rotation_rpe_deg
 from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
 from salientvo.data.transform import ResizeCrop
+from salientvo.eval.tuning import benchmark_sequences
 from salientvo.geometry.lie import SE3
-from salientvo.geometry.metrics import absolute_trajectory_error
+from salientvo.geometry.metrics import absolute_trajectory_error, rotation_over_window
 from salientvo.nn.correlation import ZERO_BORDER
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
@@ -59,6 +59,8 @@ TRUE_INIT_STEP_PARALLAX_PX = 2.0
 #: the mean of the odometry's random initial inverse depths (uniform in (0, max])
 MEAN_INITIAL_INV_DEPTH = INITIAL_INV_DEPTH_MAX / 2
 FEATURE_GATE_SOFTNESS = 0.05
+#: frames over which the rotation error is measured
+RPE_WINDOW = 5
 VALUED_KINDS = ("delta-gain", "feature-gate")
 KINDS = ("none", "true-init", "true-rotation", "true-direction", *VALUED_KINDS)
 
@@ -236,7 +238,8 @@ def main() -> None:
                 estimate = track(seq, variant, args.weights, trial, frames)
                 ate = absolute_trajectory_error(seq.ground_truth, estimate, "sim3")
                 trials.append(float(ate.translation.rmse))
-                rotation.append(rotation_rpe_deg(seq.ground_truth, estimate)[0])
+                window = rotation_over_window(seq.ground_truth, estimate, RPE_WINDOW)
+                rotation.append(window.error_deg)
             ates[seq.name] = sum(trials) / len(trials)
             print(f"{variant} {seq.name}: {ates[seq.name]:.3f} m", flush=True)
         reference = reference or ates

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import torch
 
-from _common import benchmark_sequences
 from salientvo.eval.edge_flow import audit_edges
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
+from salientvo.eval.tuning import benchmark_sequences
 from salientvo.train.config import PerturbedStart, PoseStageConfig
 from salientvo.train.recipes import SMALL_RECIPE
 from salientvo.train.stages import run_pose_stage

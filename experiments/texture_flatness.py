@@ -13,9 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from salientvo.data.synthetic.textures import FLAT_STEP, TextureLibrary, flat_share
-
-DEFAULT_PHOTOS = Path("../shared/data/photos")
+from salientvo.data.synthetic.textures import DEFAULT_PHOTOS, FLAT_STEP, TextureLibrary, flat_share
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from _common import benchmark_sequences
+from salientvo.eval.tuning import benchmark_sequences
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.update import UpdateOutput
 from salientvo.train.clips import load_clip, pose_distance_matrix, posed_frames, sample_clip_frames

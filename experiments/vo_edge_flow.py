@@ -37,8 +37,8 @@ from pathlib import Path
 
 import torch
 
-from _common import benchmark_sequences
 from salientvo.eval.edge_flow import INTERVENTIONS, audit_edges
+from salientvo.eval.tuning import benchmark_sequences
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
 

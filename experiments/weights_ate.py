@@ -17,11 +17,12 @@ import argparse
 import math
 from pathlib import Path
 
-from _common import SEQUENCES, tuning_sequences
+from _common import SEQUENCES
 from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.eval.config import EvalConfig
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
+from salientvo.eval.tuning import tuning_sequences
 
 REAL = (
     ("hospital", Dataset.TARTANAIR, "tartanair_hospital_p000", (320, 240)),

@@ -1,5 +1,7 @@
 """ATE / RPE against hand-computed cases and against evo (GPL; a test-time cross-check only)."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -213,3 +215,15 @@ def test_ate_equals_the_evo_ape_command_on_tum_files(tmp_path):
         )
         ours = absolute_trajectory_error(gt, est, align, max_diff=0.004).translation.rmse
         assert ours == pytest.approx(rmse, abs=1e-6)
+
+
+def test_rotation_over_window_is_zero_for_the_truth_and_the_motion_for_a_still_estimate():
+    from salientvo.geometry.metrics import rotation_over_window
+
+    xi = torch.zeros(12, 6, dtype=torch.float64)
+    xi[:, 4] = torch.linspace(0, 1.1, 12)  # 0.1 rad a frame about y
+    truth = Trajectory(torch.arange(12, dtype=torch.float64), SE3.exp(xi))
+    exact = rotation_over_window(truth, truth, 5)
+    assert exact.error_deg < 1e-9 and exact.motion_deg == pytest.approx(math.degrees(0.5))
+    still = Trajectory(truth.timestamps, SE3.identity(12, dtype=torch.float64))
+    assert rotation_over_window(truth, still, 5).error_deg == pytest.approx(exact.motion_deg)

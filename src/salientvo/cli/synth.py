@@ -19,9 +19,7 @@ from salientvo.data.synthetic.sequence import (
     render_sequence,
     write_preview,
 )
-
-#: used for textures when it exists (relative to the working directory)
-DEFAULT_PHOTOS = Path("../shared/data/photos")
+from salientvo.data.synthetic.textures import DEFAULT_PHOTOS
 
 
 def _size(text: str) -> tuple[int, int]:

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from salientvo.geometry.align import Alignment, align_positions
-from salientvo.geometry.lie import Sim3, so3_log_quat
+from salientvo.geometry.lie import SE3, Sim3, so3_log_quat
 from salientvo.geometry.trajectory import Trajectory
 
 #: evo's default maximum timestamp difference for association (seconds)
@@ -179,3 +179,24 @@ def relative_pose_error(
         association=assoc,
         mode=mode,
     )
+
+
+@dataclass(frozen=True)
+class WindowRotation:
+    #: mean rotation error (degrees) over all frame pairs ``window`` apart
+    error_deg: float
+    #: the reference's own mean rotation over as many frames: the error of an estimate
+    #: that never turns
+    motion_deg: float
+
+
+def rotation_over_window(
+    reference: Trajectory, estimate: Trajectory, window: int
+) -> WindowRotation:
+    """The estimate's rotation error over ``window`` frames, beside the reference's own
+    rotation over as many; rotations do not depend on a global alignment, so none is
+    applied."""
+    error = relative_pose_error(reference, estimate, window, "none", all_pairs=True)
+    still = Trajectory(reference.timestamps, SE3.identity(len(reference), dtype=torch.float64))
+    motion = relative_pose_error(reference, still, window, "none", all_pairs=True)
+    return WindowRotation(error_deg=error.rotation_deg.mean, motion_deg=motion.rotation_deg.mean)

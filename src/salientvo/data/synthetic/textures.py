@@ -48,6 +48,9 @@ SEAM_TEXELS = 2.0
 #: side of a terrazzo chip (texels)
 CHIP_TEXELS = 2
 
+#: the photos used for textures when the folder exists (relative to the working directory:
+#: the shared photo collection beside a checkout)
+DEFAULT_PHOTOS = Path("../shared/data/photos")
 #: procedural textures are this fraction (1 / divisor) of a library, at least the minimum
 PROCEDURAL_SHARE_DIVISOR = 4
 MIN_PROCEDURAL_TEXTURES = 4
