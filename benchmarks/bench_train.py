@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import shutil
 import statistics
 from dataclasses import replace
 from pathlib import Path
@@ -101,9 +102,7 @@ def main() -> None:
     reference = None
     for index, (name, pose) in enumerate(variants()):
         run = args.out / "runs" / f"variant_{index}"
-        if run.exists():
-            for item in sorted(run.rglob("*"), reverse=True):
-                item.unlink() if item.is_file() else item.rmdir()
+        shutil.rmtree(run, ignore_errors=True)
         pose = replace(pose, optim=replace(pose.optim, steps=10 * args.steps), validate_every=0)
         recipe = replace(SMALL_RECIPE, pose=pose)
         run_pose_stage(recipe, "pose", data, run, init=init, stop_after=args.steps)

@@ -48,16 +48,15 @@ from salientvo.eval.tuning import benchmark_sequences
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.metrics import absolute_trajectory_error, rotation_over_window
 from salientvo.nn.correlation import ZERO_BORDER
+from salientvo.train.unroll import MEAN_INITIAL_INV_DEPTH
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
-from salientvo.vo.graph import INITIAL_INV_DEPTH_MAX, PatchGraph
+from salientvo.vo.graph import PatchGraph
 from salientvo.vo.motion import DampedVelocityPrior
 from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowRequest, NetworkPredictor
 
 TRUE_INIT_STEP_PARALLAX_PX = 2.0
-#: the mean of the odometry's random initial inverse depths (uniform in (0, max])
-MEAN_INITIAL_INV_DEPTH = INITIAL_INV_DEPTH_MAX / 2
 FEATURE_GATE_SOFTNESS = 0.05
 #: frames over which the rotation error is measured
 RPE_WINDOW = 5

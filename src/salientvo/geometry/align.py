@@ -37,6 +37,17 @@ def _check_positions(x: torch.Tensor, y: torch.Tensor) -> None:
         )
 
 
+def _proper_svd(cov: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Umeyama's step: the SVD ``U D Vh`` of the (3, 3) cross-covariance and the sign
+    matrix S (diagonal, S[2] = −1 where ``det U · det Vh < 0``) that makes ``U S Vh`` a
+    proper rotation."""
+    U, D, Vh = torch.linalg.svd(cov)
+    S = torch.ones(3, dtype=cov.dtype, device=cov.device)
+    if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0:
+        S[2] = -1.0
+    return U @ torch.diag(S) @ Vh, D, S
+
+
 def umeyama(source: torch.Tensor, target: torch.Tensor, with_scale: bool = True) -> Sim3:
     """The similarity (scale fixed to 1 unless ``with_scale``) that maps ``source`` onto
     ``target`` in the least-squares sense. Positions are (N, 3); computed in float64."""
@@ -50,14 +61,10 @@ def umeyama(source: torch.Tensor, target: torch.Tensor, with_scale: bool = True)
     xc, yc = x - mean_x, y - mean_y
     var_x = (xc * xc).sum() / n
     cov = yc.T @ xc / n
-    U, D, Vh = torch.linalg.svd(cov)
+    R, D, S = _proper_svd(cov)
     eps = torch.finfo(torch.float64).eps
     if int((eps * max(float(D[0]), 1.0) < D).sum()) < 2 or float(var_x) <= eps:
         raise AlignmentError("positions are degenerate (collinear or coincident): cannot align")
-    S = torch.ones(3, dtype=torch.float64)
-    if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0:
-        S[2] = -1.0
-    R = U @ torch.diag(S) @ Vh
     s = (D * S).sum() / var_x if with_scale else torch.tensor(1.0, dtype=torch.float64)
     t = mean_y - s * (R @ mean_x)
     return Sim3.from_parts(t, matrix_to_quat(R), s)
@@ -77,10 +84,7 @@ def umeyama_scale(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     var_x = (xc * xc).sum() / x.shape[0]
     if x.shape[0] < 2 or float(var_x) <= torch.finfo(torch.float64).eps:
         raise AlignmentError("source positions are coincident: the scale is undetermined")
-    U, D, Vh = torch.linalg.svd(yc.T @ xc / x.shape[0])
-    S = torch.ones(3, dtype=torch.float64)
-    if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0:
-        S[2] = -1.0
+    _, D, S = _proper_svd(yc.T @ xc / x.shape[0])
     return (D * S).sum() / var_x
 
 
@@ -95,11 +99,7 @@ def differentiable_umeyama_scale(source: torch.Tensor, target: torch.Tensor) -> 
     xc, yc = x - x.mean(0), y - y.mean(0)
     if x.shape[0] < 2 or float((xc * xc).sum() / x.shape[0]) <= torch.finfo(torch.float64).eps:
         raise AlignmentError("source positions are coincident: the scale is undetermined")
-    U, _, Vh = torch.linalg.svd(yc.T @ xc)
-    S = torch.ones(3, dtype=torch.float64)
-    if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0:
-        S[2] = -1.0
-    R = (U @ torch.diag(S) @ Vh).to(source.dtype)
+    R = _proper_svd(yc.T @ xc)[0].to(source.dtype)
     sc = source - source.mean(0)
     tc = (target - target.mean(0)).to(source.dtype)
     return ((sc @ R.T) * tc).sum() / (sc * sc).sum()

@@ -230,8 +230,8 @@ class PoseTask:
             )
         sources = sources or [0] * len(sequences)
         weights = weights or [1.0]
-        kept = [(p, i) for p, i in zip(sequences, sources, strict=True)]
-        kept = [(p, i) for p, i in kept if len(p) >= config.clip.frames]
+        pairs = zip(sequences, sources, strict=True)
+        kept = [(p, i) for p, i in pairs if len(p) >= config.clip.frames]
         if not kept:
             raise DatasetFormatError(
                 f"no training sequence has the {config.clip.frames} posed frames a clip needs"

@@ -48,7 +48,13 @@ from salientvo.train.losses import (
     mean_step,
     pose_loss,
 )
-from salientvo.vo.graph import PatchGraph, new_frame_edges, seeded_inv_depth
+from salientvo.vo.graph import (
+    INITIAL_INV_DEPTH_MAX,
+    PatchGraph,
+    new_frame_edges,
+    random_inv_depth,
+    seeded_inv_depth,
+)
 from salientvo.vo.motion import DampedVelocityPrior
 from salientvo.vo.predictor import (
     EdgeFeatures,
@@ -112,7 +118,7 @@ def start_added_frame(
 
 
 #: the initial inverse depths are uniform in (0, 1)
-MEAN_INITIAL_INV_DEPTH = 0.5
+MEAN_INITIAL_INV_DEPTH = INITIAL_INV_DEPTH_MAX / 2
 
 
 def perturbed_start(
@@ -286,7 +292,7 @@ def pose_unroll_loss(
     T_true = SE3(clip.T_world_cam.data.to(device))
     clip_start = clip_start_poses(T_true, float(K[0]), config, generator)
     config = clip_start.config
-    inv_depth = torch.rand(N * M, generator=generator).to(device)
+    inv_depth = random_inv_depth(N * M, generator).to(device)
     start = UnrollStart(T_world_cam=clip_start.poses, inv_depth=inv_depth)
     terms = config.loss
     losses, epipolar = [], []

@@ -229,7 +229,7 @@ class VisualOdometry:
         g = self.graph
         current = [g.frame_points(i) for i in range(len(g))]
         pts = self.retired_points + current
-        cols = self.retired_colours + [c for c in g.colours if c is not None]
+        cols = self.retired_colours + list(g.colours)  # every frame was added with its colours
         if not pts:
             return PointCloud(torch.zeros(0, 3), torch.zeros(0, 3, dtype=torch.uint8))
         return PointCloud(torch.cat(pts), torch.cat(cols))
@@ -334,9 +334,7 @@ class VisualOdometry:
         g = self.graph
         self.anchors.finalise(g.frame_ids[0], SE3(g.poses[0]), g)
         self.retired_points.append(g.frame_points(0))
-        colours = g.colours[0]
-        if colours is not None:
-            self.retired_colours.append(colours)
+        self.retired_colours.append(g.colours[0])
         self._remove_position(0)
 
     def _report_final(self, frame: int, pose: SE3) -> None:
