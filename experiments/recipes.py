@@ -188,6 +188,36 @@ def _fast_anchored() -> Recipe:
 FAST_ANCHORED_RECIPE = _fast_anchored()
 
 
+#: pose and refining steps of `long-anchored`: about an hour of one CPU thread per run for
+#: the pose stage, two runs side by side
+LONG_POSE_STEPS = 3000
+LONG_REFINE_STEPS = 300
+LONG_CHECKPOINT_EVERY = 250
+
+
+def _long_anchored() -> Recipe:
+    """`fast-anchored` for ten times the steps, and a refining stage with the same loss,
+    start and speed options: the salient and random patch counts of `small`'s refining, its
+    learning rate and clip spacing. The candidate for the next shipped model."""
+    a = FAST_ANCHORED_RECIPE.pose
+    r = SMALL_RECIPE.refine
+    pose = replace(
+        a,
+        optim=replace(a.optim, steps=LONG_POSE_STEPS, checkpoint_every=LONG_CHECKPOINT_EVERY),
+    )
+    refine = replace(
+        pose,
+        optim=replace(r.optim, steps=LONG_REFINE_STEPS, checkpoint_every=LONG_CHECKPOINT_EVERY),
+        clip=replace(pose.clip, max_pose_distance=r.clip.max_pose_distance),
+        num_salient=r.num_salient,
+        num_random=r.num_random,
+    )
+    return replace(FAST_ANCHORED_RECIPE, name="long-anchored", pose=pose, refine=refine)
+
+
+LONG_ANCHORED_RECIPE = _long_anchored()
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -199,5 +229,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         SMALL_CALIBRATED_RECIPE,
         FAST_CONTROL_RECIPE,
         FAST_ANCHORED_RECIPE,
+        LONG_ANCHORED_RECIPE,
     )
 }
