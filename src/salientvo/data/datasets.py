@@ -39,10 +39,23 @@ class SequenceFolders:
     single: bool
 
 
+def _subfolders(folders: list[Path]) -> list[Path]:
+    return sorted(c for f in folders for c in f.iterdir() if c.is_dir())
+
+
 def _children(root: Path, marker: Callable[[Path], bool]) -> tuple[list[Path], bool]:
+    """``root`` if it is a sequence, else its sequence subfolders, else those one level
+    further down (a dataset's own grouping: 7-Scenes' ``scene/seq-01``, EuRoC's
+    ``machine_hall/MH_01``)."""
     if marker(root):
         return [root], True
-    return sorted(p for p in root.iterdir() if p.is_dir() and marker(p)), False
+    level = [root]
+    for _ in range(2):
+        level = _subfolders(level)
+        found = [p for p in level if marker(p)]
+        if found:
+            return found, False
+    return [], False
 
 
 def _kitti_folders(root: Path) -> tuple[list[Path], bool]:

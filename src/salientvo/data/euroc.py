@@ -86,6 +86,8 @@ def _numbers(path: Path, rows: list[list[str]], count: int) -> np.ndarray:
             raise DatasetFormatError(
                 f"{path}:{row[-1]}: cannot parse a number in {row[:count]}"
             ) from None
+        if not np.isfinite(out[r]).all():
+            raise DatasetFormatError(f"{path}:{row[-1]}: non-finite value in {row[:count]}")
     return out
 
 

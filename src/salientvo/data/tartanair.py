@@ -63,11 +63,14 @@ def read_pose_file(path: str | os.PathLike[str]) -> np.ndarray:
                 f"(tx ty tz qx qy qz qw), got {len(fields)}"
             )
         try:
-            rows.append([float(f) for f in fields])
+            row = [float(f) for f in fields]
         except ValueError:
             raise DatasetFormatError(
                 f"{path}:{number}: cannot parse a number in {line.strip()!r}"
             ) from None
+        if not all(np.isfinite(row)):
+            raise DatasetFormatError(f"{path}:{number}: non-finite value in {line.strip()!r}")
+        rows.append(row)
     if not rows:
         raise DatasetFormatError(f"{path}: no poses found")
     values = torch.tensor(rows, dtype=torch.float64)

@@ -19,7 +19,7 @@ import torch
 from salientvo.data.datasets import Dataset, sequence_folders
 from salientvo.data.folder import FramePreparer
 from salientvo.data.images import jitter_colour, read_rgb
-from salientvo.data.sequence import DatasetFormatError, ImageSequence
+from salientvo.data.sequence import DatasetFormatError, GroundTruthKind, ImageSequence
 from salientvo.data.transform import ResizeCrop
 from salientvo.geometry.lie import SE3
 from salientvo.train.config import AugmentConfig, ClipConfig
@@ -65,10 +65,17 @@ def posed_frames(
 ) -> PosedSequence:
     """The frames of ``sequence`` with a pose: all of them where the ground truth has one
     pose per frame at the frame's timestamp, else those whose timestamp has a ground-truth
-    pose within ``max_diff`` seconds (the nearest). Frames without one are never used."""
+    pose within ``max_diff`` seconds (the nearest). Frames without one are never used. A
+    ground truth of positions alone (OIVIO's tracker) is refused: its rotations are
+    placeholders."""
     gt = sequence.ground_truth
     if gt is None:
         raise DatasetFormatError(f"{sequence.name}: the sequence has no ground-truth poses")
+    if sequence.ground_truth_kind is not GroundTruthKind.POSES:
+        raise DatasetFormatError(
+            f"{sequence.name}: the ground truth holds positions only (no orientations); "
+            "pose training needs full poses"
+        )
     stamps = torch.as_tensor(sequence.timestamps, dtype=torch.float64)
     if len(gt) == len(sequence) and torch.allclose(gt.timestamps, stamps, rtol=0, atol=1e-9):
         frames, poses = tuple(range(len(sequence))), gt.T_world_cam
