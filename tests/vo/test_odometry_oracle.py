@@ -196,3 +196,38 @@ def test_a_low_confidence_everywhere_is_not_lost_but_a_drop_in_it_is(tmp_path):
     dimmed = statuses(dark)
     assert dimmed[39] is TrackingStatus.TRACKING and dimmed[40] is TrackingStatus.LOST
     assert TrackingStatus.REINITIALISED in dimmed[45:]
+
+
+def test_poses_are_final_once_they_leave_the_optimisation_window(tmp_path):
+    """Each frame's pose is reported once, equal to its pose at the end. After every
+    tracked frame, the graph frames before the optimisation window have been reported, and
+    so has every frame anchored to reported frames only (removed keyframes, static frames)."""
+    seq = render(tmp_path, SceneFamily.ROOM, MotionKind.WALK)
+    reported: dict[int, torch.Tensor] = {}
+
+    def on_final(frame: int, _t: float, pose: SE3) -> None:
+        assert frame not in reported, f"frame {frame} reported twice"
+        reported[frame] = pose.data.clone()
+
+    config = CPU_PRESET
+    vo = VisualOdometry(FlowOracle(seq, config.patches_per_frame), config, on_final)
+    K = torch.tensor(seq.calibration.intrinsics)
+    late = []
+    for i in range(len(seq)):
+        image = torch.from_numpy(seq.image(i)).permute(2, 0, 1)
+        status = vo.track(image, float(seq.timestamps[i]), K).status
+        if status is not TrackingStatus.TRACKING:
+            continue
+        g = vo.graph
+        fixed = g.frame_ids[: len(g) - config.optimization_window]
+        late += [(i, f) for f in fixed if f not in reported]
+        for f, anchor in vo.anchors.anchors.items():
+            if f not in reported and all(d in reported for d in anchor.dependencies()):
+                late.append((i, f))
+    assert not late, f"(frame tracked, frame not yet reported): {late[:5]}"
+    # by the last frame, all but the frames that depend on the window's are final
+    assert len(reported) >= FRAMES - 25, len(reported)
+    traj = vo.finish()
+    # every reported pose is the one the trajectory ends with, bit for bit
+    for frame, pose in reported.items():
+        assert torch.equal(pose.to(traj.T_world_cam.data.dtype), traj.T_world_cam.data[frame])

@@ -2,8 +2,9 @@
 
 A frame that never entered the graph (static) or left it (a removed keyframe) keeps its pose
 *relative* to a graph frame, or *between* two frames (interpolated by time), until every
-frame it depends on is final; a frame that left the graph for good has a *final* pose. A
-pose becomes final once and is reported then (``on_final``), in the order it happens.
+frame it depends on is final. A graph frame whose pose the optimisation will not change
+again, or one that left the graph for good, has a *final* pose. A pose becomes final once
+and is reported then (``on_final``), in the order it happens.
 """
 
 from __future__ import annotations
@@ -59,16 +60,25 @@ class AnchoredPoses:
         end = self.pose_of(anchor.towards, graph)
         return start.retract(anchor.fraction * start.inv().compose(end).log())
 
+    def is_final(self, frame: int) -> bool:
+        anchor = self.anchors.get(frame)
+        return anchor is not None and anchor.final
+
     def finalise(self, frame: int, pose: SE3, graph: PatchGraph) -> None:
-        """Frame ``frame`` (leaving the graph) has its final pose; so has every frame
-        anchored to final frames only."""
+        """Frame ``frame`` has its final pose (a graph frame whose pose is fixed for good, or
+        one leaving the graph); so has, at once, every frame anchored to final frames only.
+        A frame already final is left as it is."""
+        if self.is_final(frame):
+            return
         self.anchors[frame] = Anchor(reference=None, pose=pose)
         if self.on_final is not None:
             self.on_final(frame, pose)
         for other, anchor in list(self.anchors.items()):
-            if anchor.final or frame not in anchor.dependencies():
-                continue
-            if all(
-                d not in graph.frame_ids and self.anchors[d].final for d in anchor.dependencies()
-            ):
-                self.finalise(other, self.pose_of(other, graph), graph)
+            if not anchor.final and frame in anchor.dependencies():
+                self.settle(other, graph)
+
+    def settle(self, frame: int, graph: PatchGraph) -> None:
+        """Finalise anchored frame ``frame`` if every frame it depends on is final."""
+        anchor = self.anchors[frame]
+        if not anchor.final and all(self.is_final(d) for d in anchor.dependencies()):
+            self.finalise(frame, self.pose_of(frame, graph), graph)

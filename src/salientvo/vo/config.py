@@ -76,6 +76,9 @@ class VOConfig:
             raise ValueError(
                 "keyframe_index must be >= 1 and leave a frame after it within init_frames"
             )
+        if self.keyframe_index >= self.optimization_window:
+            # a removed keyframe must be a frame whose pose is still being optimised
+            raise ValueError("keyframe_index must be below optimization_window")
 
 
 #: the paper's evaluation settings (96 patches, NMS radius 4, removal window 18) on

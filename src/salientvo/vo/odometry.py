@@ -261,6 +261,17 @@ class VisualOdometry:
         into_newest = (g.target == n - 1) & (g.source != n - 1)
         if bool(into_newest.any()):
             self.last_confidence = float(step.prediction.weight[into_newest].mean())
+        if self.initialised:
+            self._finalise_fixed(first_free)
+
+    def _finalise_fixed(self, first_free: int) -> None:
+        """Graph frames before the optimisation window have their final poses: the number of
+        graph frames after one never falls between two updates (a new frame comes before
+        each update, a removed keyframe after it), so a frame once outside the window
+        stays outside."""
+        g = self.graph
+        for position in range(first_free):
+            self.anchors.finalise(g.frame_ids[position], SE3(g.poses[position]), g)
 
     def _after_update(self, frame: int, timestamp: float) -> FrameResult:
         """Lost-frame bookkeeping, then keyframe removal and retirement."""
@@ -316,8 +327,10 @@ class VisualOdometry:
         if k is None:
             return
         relative = SE3(g.poses[k - 1]).inv().compose(SE3(g.poses[k]))
-        self.anchors[g.frame_ids[k]] = Anchor(reference=g.frame_ids[k - 1], pose=relative)
+        frame = g.frame_ids[k]
+        self.anchors[frame] = Anchor(reference=g.frame_ids[k - 1], pose=relative)
         self._remove_position(k)
+        self.anchors.settle(frame, g)
 
     def _remove_position(self, k: int) -> None:
         self.predictor.drop_frame(self.graph.frame_ids[k])
