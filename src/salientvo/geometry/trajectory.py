@@ -21,6 +21,7 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import torch
 
@@ -97,11 +98,14 @@ class Trajectory:
         T = SE3(torch.cat([values[:, 1:4], q / norms[:, None]], dim=-1))
         return Trajectory(values[:, 0].contiguous(), T)
 
-    def save_tum(self, path: str | os.PathLike[str]) -> None:
+    def save_tum(self, path: str | os.PathLike[str], header: str | None = None) -> None:
+        """Write ``timestamp x y z qx qy qz qw`` lines, atomically; ``header`` (one or
+        more lines) goes first as ``#`` comments, which TUM readers skip."""
         data = torch.cat(
             [self.timestamps[:, None], self.T_world_cam.data.to(torch.float64)], dim=-1
         )
-        lines = [" ".join(_format(v) for v in row) for row in data.tolist()]
+        lines = [f"# {h}" for h in header.splitlines()] if header else []
+        lines += [" ".join(_format(v) for v in row) for row in data.tolist()]
         atomic_write_text(Path(path), "\n".join(lines) + ("\n" if lines else ""))
 
     # ---------------------------------------------------------------- KITTI
@@ -138,26 +142,37 @@ class Trajectory:
 
 class TUMWriter:
     """Appends poses to a TUM file as they become final (each line flushed), then rewrites
-    the whole file atomically, in timestamp order, at the end. A run that is killed
-    leaves a valid file holding every finished pose."""
+    the whole file atomically, in timestamp order, at the end. The file is not touched
+    before the first pose: a run that fails before it leaves an existing file as it was,
+    and one that is killed leaves a valid file holding every final pose."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._handle = open(self.path, "w")  # noqa: SIM115 - kept open while poses arrive
+        self._handle: TextIO | None = None
+        #: poses appended so far
+        self.count = 0
 
     def append(self, timestamp: float, pose: SE3) -> None:
         values = [float(timestamp), *pose.data.detach().to("cpu", torch.float64).tolist()]
-        self._handle.write(" ".join(_format(v) for v in values) + "\n")
-        self._handle.flush()
+        line = " ".join(_format(v) for v in values) + "\n"
+        if self._handle is None:
+            # the first pose replaces the file at once, then the others are appended
+            atomic_write_text(self.path, line)
+            self._handle = open(self.path, "a")  # noqa: SIM115 - kept open while poses arrive
+        else:
+            self._handle.write(line)
+            self._handle.flush()
+        self.count += 1
 
-    def finish(self, trajectory: Trajectory) -> None:
+    def finish(self, trajectory: Trajectory, header: str | None = None) -> None:
+        """Rewrite the file with ``trajectory`` in timestamp order (``header``: comment
+        lines first, see :meth:`Trajectory.save_tum`)."""
         self.close()
         order = torch.argsort(trajectory.timestamps, stable=True)
-        trajectory.subset(order).save_tum(self.path)
+        trajectory.subset(order).save_tum(self.path, header=header)
 
     def close(self) -> None:
-        if not self._handle.closed:
+        if self._handle is not None and not self._handle.closed:
             self._handle.close()
 
 
