@@ -44,3 +44,32 @@ def test_missing_truncated_and_non_images_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="image folder not found"):
         list_images(tmp_path / "none")
     assert [p.name for p in list_images(tmp_path)] == ["cut.png", "text.jpg"]
+
+
+def _png_with_bad_colour_profile(rgb: np.ndarray) -> bytes:
+    """A PNG holding ``rgb`` with an iCCP chunk libpng warns about (a bogus profile)."""
+    import zlib
+
+    import cv2
+
+    png = cv2.imencode(".png", rgb)[1].tobytes()
+    profile = b"bogus\x00\x00" + zlib.compress(b"\x00" * 132)
+    chunk = b"iCCP" + profile
+    framed = len(profile).to_bytes(4, "big") + chunk + zlib.crc32(chunk).to_bytes(4, "big")
+    ihdr_end = 8 + 12 + 13  # signature, then the IHDR chunk (13 bytes of data)
+    return png[:ihdr_end] + framed + png[ihdr_end:]
+
+
+def test_a_png_colour_profile_is_dropped_without_a_libpng_warning(tmp_path, capfd):
+    from salientvo.data.images import without_png_colour_profile
+
+    rgb = np.arange(4 * 5 * 3, dtype=np.uint8).reshape(4, 5, 3)
+    path = tmp_path / "profiled.png"
+    path.write_bytes(_png_with_bad_colour_profile(rgb))
+    assert b"iCCP" in path.read_bytes()
+    image = read_rgb(path)
+    assert np.array_equal(image, rgb[:, :, ::-1])  # written as BGR, read as RGB
+    assert "iCCP" not in capfd.readouterr().err
+    stripped = without_png_colour_profile(path.read_bytes())
+    assert b"iCCP" not in stripped and stripped.startswith(b"\x89PNG")
+    assert without_png_colour_profile(b"not a png iCCP") == b"not a png iCCP"

@@ -135,7 +135,7 @@ def test_malformed_camera_folders(tmp_path):
         read_oivio(root)
     (cam / "data.csv").write_text(f"{START_NS},{START_NS}.png\n")
     (cam / "sensor.yaml").unlink()
-    with pytest.raises(DatasetFormatError, match=r"cam0/sensor\.yaml: file not found"):
+    with pytest.raises(DatasetFormatError, match=r"cam0/sensor\.yaml: calibration file not found"):
         read_oivio(root)
     (cam / "data.csv").unlink()
     with pytest.raises(DatasetFormatError, match="not an OIVIO sequence"):

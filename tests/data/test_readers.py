@@ -114,7 +114,7 @@ def test_euroc_fixture_and_errors(tmp_path):
     (cam / "data.csv").write_text("1000,1000.png\n")
     (cam / "sensor.yaml").write_text("intrinsics: [100, 100]\n")
     with pytest.raises(
-        DatasetFormatError, match=r"sensor\.yaml: missing or malformed camera settings"
+        DatasetFormatError, match=r"sensor\.yaml: intrinsics has 2 values, expected 4"
     ):
         read_euroc(tmp_path / "seq")
     with pytest.raises(DatasetFormatError, match="not a EuRoC sequence"):

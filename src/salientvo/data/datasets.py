@@ -115,3 +115,46 @@ def find_sequences(
     if not folders:
         raise DatasetFormatError(f"{root}: no {dataset} sequences found")
     return [found.reader(f) for f in folders]
+
+
+#: the layouts :func:`read_sequence_folder` tries, in order (the generic folder last)
+SEQUENCE_LAYOUTS = (
+    Dataset.TARTANAIR,
+    Dataset.EUROC,
+    Dataset.OIVIO,
+    Dataset.TUM,
+    Dataset.KITTI,
+    Dataset.SEVENSCENES,
+    Dataset.FOLDER,
+)
+#: sequences named when a dataset root is given instead of one of its sequences
+NAMED_SEQUENCES = 3
+
+
+def read_sequence_folder(path: str | Path) -> tuple[Dataset, ImageSequence]:
+    """The one sequence in ``path`` (a sequence folder, or a dataset root that holds only
+    one), in whichever layout the readers know (its frames, timestamps, calibration and
+    ground truth), and that layout; an error naming the folder (and, for a dataset root
+    of several, some of its sequences) otherwise."""
+    root = Path(path)
+    if not root.is_dir():
+        raise DatasetFormatError(f"{root}: sequence folder not found")
+    roots: list[tuple[Dataset, list[Path]]] = []
+    for dataset in SEQUENCE_LAYOUTS:
+        found = sequence_folders(dataset, root)
+        if found.single:
+            return dataset, found.reader(root)
+        if found.folders:
+            roots.append((dataset, found.folders))
+    if roots:
+        dataset, folders = roots[0]
+        if len(folders) == 1:  # a dataset root holding one sequence: that one
+            return dataset, sequence_folders(dataset, root).reader(folders[0])
+        names = ", ".join(f.name for f in folders[:NAMED_SEQUENCES])
+        more = "…" if len(folders) > NAMED_SEQUENCES else ""
+        raise DatasetFormatError(
+            f"{root}: a {dataset.value} dataset of {len(folders)} sequences ({names}{more}); "
+            "give one sequence folder"
+        )
+    layouts = ", ".join(d.value for d in SEQUENCE_LAYOUTS)
+    raise DatasetFormatError(f"{root}: not a sequence folder of a known layout ({layouts})")

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from salientvo.data.calibration import CalibrationError, calibration_from_yaml, read_yaml_mapping
 from salientvo.data.sequence import Calibration, DatasetFormatError, ImageSequence
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.trajectory import Trajectory
@@ -26,40 +27,18 @@ from salientvo.geometry.trajectory import Trajectory
 NANOSECONDS = 1e-9
 
 
-def _read_yaml(path: Path) -> dict:
-    import yaml
-
-    if not path.is_file():
-        raise DatasetFormatError(f"{path}: file not found")
-    text = path.read_text()
-    # OpenCV writes a "%YAML:1.0" directive that standard YAML readers reject.
-    lines = [line for line in text.splitlines() if not line.startswith("%YAML")]
-    try:
-        data = yaml.safe_load("\n".join(lines))
-    except yaml.YAMLError as exc:
-        raise DatasetFormatError(f"{path}: not valid YAML ({exc})") from None
-    if not isinstance(data, dict):
-        raise DatasetFormatError(f"{path}: expected a mapping of sensor settings")
-    return data
-
-
 def read_sensor_yaml(path: Path) -> tuple[Calibration, np.ndarray]:
     """Calibration and the 4×4 T_BS of a EuRoC camera ``sensor.yaml``."""
-    data = _read_yaml(path)
     try:
-        fu, fv, cu, cv = (float(v) for v in data["intrinsics"])
-        coeffs = [float(v) for v in data.get("distortion_coefficients", [0, 0, 0, 0])]
+        data = read_yaml_mapping(path)
+        calibration = calibration_from_yaml(path, data).calibration
+    except CalibrationError as exc:
+        raise DatasetFormatError(str(exc)) from None
+    try:
         T_BS = np.asarray(data["T_BS"]["data"], dtype=np.float64).reshape(4, 4)
     except (KeyError, TypeError, ValueError) as exc:
-        raise DatasetFormatError(f"{path}: missing or malformed camera settings ({exc})") from None
-    if data.get("distortion_model", "radial-tangential") != "radial-tangential":
-        raise DatasetFormatError(
-            f"{path}: unsupported distortion model {data['distortion_model']!r}"
-        )
-    if fu <= 0 or fv <= 0:
-        raise DatasetFormatError(f"{path}: focal lengths must be positive")
-    distortion = tuple((coeffs + [0.0] * 5)[:5])
-    return Calibration(fu, fv, cu, cv, distortion), T_BS
+        raise DatasetFormatError(f"{path}: missing or malformed T_BS ({exc})") from None
+    return calibration, T_BS
 
 
 def _read_rows(path: Path, min_columns: int, delimiter: str | None) -> list[list[str]]:

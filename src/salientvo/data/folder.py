@@ -7,7 +7,9 @@
   the frame rate.
 * Videos (anything OpenCV's FFmpeg backend opens): frames with the video's own timestamps.
 * Calibration: a text file ``fx fy cx cy [k1 k2 p1 p2 [k3]]`` in pixels of the input
-  images; with distortion coefficients the images are undistorted (same intrinsics).
+  images, or an OpenCV, Kalibr, ORB-SLAM3 or EuRoC file (salientvo.data.calibration);
+  with distortion coefficients the images are undistorted (same intrinsics). Where the
+  file states an image size, the frames must have it.
 
 Frames are cropped at the right and bottom to multiples of the network's stride (4),
 which leaves the intrinsics unchanged.
@@ -24,12 +26,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from salientvo.data import calibration as calibration_files
+from salientvo.data.calibration import CalibrationError, CalibrationFile
 from salientvo.data.images import IMAGE_SUFFIXES, ImageReadError, read_rgb
 from salientvo.data.sequence import Calibration, DatasetFormatError, ImageSequence
+from salientvo.data.transform import SIZE_MULTIPLE
 from salientvo.geometry.trajectory import Trajectory, TrajectoryFormatError
 
-#: frame sizes are cropped to multiples of this (the network's stride)
-SIZE_MULTIPLE = 4
 #: a number in a file name larger than this is a timestamp in nanoseconds
 NANOSECOND_THRESHOLD = 1e14
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
@@ -40,27 +43,16 @@ class InputError(ValueError):
     """Bad camera input: the message names the file (and line) and what is wrong."""
 
 
-def read_calibration(path: str | os.PathLike[str]) -> Calibration:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: calibration file not found")
-    text = " ".join(line.split("#")[0] for line in path.read_text().splitlines())
-    fields = text.replace(",", " ").split()
-    if len(fields) not in (4, 8, 9):
-        raise InputError(
-            f"{path}: expected 4, 8 or 9 values (fx fy cx cy [k1 k2 p1 p2 [k3]]), got {len(fields)}"
-        )
+def read_calibration_file(path: str | os.PathLike[str]) -> CalibrationFile:
+    """A calibration file in any format :mod:`salientvo.data.calibration` reads."""
     try:
-        values = [float(v) for v in fields]
-    except ValueError:
-        raise InputError(f"{path}: cannot parse the calibration values {fields}") from None
-    if not all(np.isfinite(values)):
-        raise InputError(f"{path}: non-finite calibration value")
-    fx, fy, cx, cy = values[:4]
-    if fx <= 0 or fy <= 0:
-        raise InputError(f"{path}: focal lengths must be positive, got fx={fx:g}, fy={fy:g}")
-    distortion = tuple(values[4:]) + (0.0,) * (9 - len(values)) if len(values) > 4 else (0.0,) * 5
-    return Calibration(fx, fy, cx, cy, distortion[:5])
+        return calibration_files.read_calibration_file(path)
+    except CalibrationError as exc:
+        raise InputError(str(exc)) from None
+
+
+def read_calibration(path: str | os.PathLike[str]) -> Calibration:
+    return read_calibration_file(path).calibration
 
 
 def natural_key(path: Path) -> list[object]:
@@ -104,8 +96,12 @@ class FramePreparer:
     """Checks that frames keep one size, undistorts them (same intrinsics) and crops them
     to multiples of the network's stride."""
 
-    def __init__(self, calibration: Calibration) -> None:
+    def __init__(
+        self, calibration: Calibration, calibrated_size: tuple[int, int] | None = None
+    ) -> None:
         self.calibration = calibration
+        #: (width, height) the calibration file states, or None
+        self.calibrated_size = calibrated_size
         self.size: tuple[int, int] | None = None
         self._maps: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -115,6 +111,12 @@ class FramePreparer:
             self.size = (h, w)
             if h < 32 or w < 32:
                 raise InputError(f"{name}: image of {w}x{h} pixels is too small")
+            if self.calibrated_size is not None and self.calibrated_size != (w, h):
+                cw, ch = self.calibrated_size
+                raise InputError(
+                    f"{name}: image is {w}x{h}, but the calibration is for {cw}x{ch} images "
+                    "(calibrate at the input size, or scale fx fy cx cy to it)"
+                )
         elif (h, w) != self.size:
             raise InputError(
                 f"{name}: image is {w}x{h}, but the first image was {self.size[1]}x{self.size[0]}"
@@ -130,28 +132,46 @@ class FramePreparer:
         return np.ascontiguousarray(rgb[: h - h % SIZE_MULTIPLE, : w - w % SIZE_MULTIPLE])
 
 
+@dataclass(frozen=True)
+class VideoEndedEarly:
+    """A video that stopped decoding before the frame count its header gives."""
+
+    decoded: int
+    declared: int
+
+
 class CameraInput:
-    """Frames of an image folder or a video, undistorted and cropped."""
+    """Frames of an image folder or a video, undistorted and cropped. After iterating a
+    video, ``video_ended_early`` says whether it stopped before its declared length."""
 
     def __init__(
         self,
-        source: str | os.PathLike[str],
+        source: str | os.PathLike[str] | ImageSequence,
         calibration: Calibration,
         timestamps: str | os.PathLike[str] | None = None,
         fps: float | None = None,
         stride: int = 1,
         skip: int = 0,
         max_frames: int | None = None,
+        calibrated_size: tuple[int, int] | None = None,
     ) -> None:
-        self.source = Path(source)
+        sequence = source if isinstance(source, ImageSequence) else None
+        self.source = sequence.image_paths[0].parent if sequence is not None else Path(source)
         self.calibration = calibration
         if stride < 1 or skip < 0 or (max_frames is not None and max_frames < 1):
             raise InputError("--stride must be >= 1, --skip >= 0 and --max-frames >= 1")
         if fps is not None and fps <= 0:
             raise InputError("--fps must be positive")
         self.stride, self.skip, self.max_frames = stride, skip, max_frames
+        self.video_ended_early: VideoEndedEarly | None = None
         self.fps = fps
-        if self.source.is_dir():
+        if sequence is not None:  # a dataset reader's frames, in its order and times
+            if timestamps is not None or fps is not None:
+                raise InputError("--timestamps and --fps are for image folders and videos")
+            self.kind = "folder"
+            self.paths = list(sequence.image_paths)
+            self.timestamps = np.asarray(sequence.timestamps, dtype=np.float64)
+        elif self.source.is_dir():
             self.kind = "folder"
             self.paths = sorted(
                 (p for p in self.source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
@@ -173,7 +193,7 @@ class CameraInput:
                 raise InputError(f"{self.source}: cannot open as a video")
         else:
             raise InputError(f"{self.source}: no such folder or video file")
-        self.preparer = FramePreparer(calibration)
+        self.preparer = FramePreparer(calibration, calibrated_size)
 
     def _folder_timestamps(self, timestamps) -> np.ndarray:
         if timestamps is not None:
@@ -211,9 +231,12 @@ class CameraInput:
             target = next(wanted, None)
             index = 0
             fps = self.fps or capture.get(cv2.CAP_PROP_FPS) or DEFAULT_FPS
+            declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
             while target is not None:
                 ok, bgr = capture.read()
                 if not ok:
+                    if index < declared:
+                        self.video_ended_early = VideoEndedEarly(index, declared)
                     return
                 if index == target:
                     ms = capture.get(cv2.CAP_PROP_POS_MSEC)
@@ -226,6 +249,22 @@ class CameraInput:
                 index += 1
         finally:
             capture.release()
+
+    def frame_name(self, frame: Frame) -> str:
+        """A file-name stem for the frame: its image's, or ``frame_NNNNNN`` (video)."""
+        if self.kind == "folder":
+            return self.paths[frame.index].stem
+        return f"frame_{frame.index:06d}"
+
+    def check_first_frame(self) -> tuple[int, int]:
+        """Read and prepare the first selected frame, raising :class:`InputError` for what
+        would stop the run at its first frame (unreadable, too small), before any output is
+        written; its (width, height) once prepared. The preparer then holds that frame's
+        size for the others."""
+        for frame in self:
+            height, width = frame.image.shape[:2]
+            return (width, height)
+        raise InputError(f"{self.source}: no frames to track (check --skip / --max-frames)")
 
     def __len__(self) -> int:
         """Frames that will be produced (video: estimated from its frame count)."""

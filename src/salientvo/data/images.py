@@ -9,6 +9,12 @@ import cv2
 import numpy as np
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: PNG chunk framing: length (4 bytes), type (4), data, CRC (4)
+PNG_CHUNK_OVERHEAD = 12
+#: the embedded colour profile: OpenCV ignores it, and libpng prints a warning on stderr
+#: for a malformed one (common in photos: "iCCP: known incorrect sRGB profile")
+PNG_ICC_CHUNK = b"iCCP"
 
 
 class ImageReadError(ValueError):
@@ -34,12 +40,30 @@ def to_rgb_uint8(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image[:, :, :3])
 
 
+def without_png_colour_profile(data: bytes) -> bytes:
+    """PNG bytes without their ``iCCP`` chunks (the pixels are unchanged; OpenCV ignores
+    colour profiles anyway); other bytes, or a PNG whose chunks do not parse, as given."""
+    if not data.startswith(PNG_SIGNATURE) or PNG_ICC_CHUNK not in data:
+        return data
+    kept, offset = [data[: len(PNG_SIGNATURE)]], len(PNG_SIGNATURE)
+    while offset + PNG_CHUNK_OVERHEAD <= len(data):
+        length = int.from_bytes(data[offset : offset + 4], "big")
+        end = offset + PNG_CHUNK_OVERHEAD + length
+        if end > len(data):
+            return data
+        if data[offset + 4 : offset + 8] != PNG_ICC_CHUNK:
+            kept.append(data[offset:end])
+        offset = end
+    kept.append(data[offset:])
+    return b"".join(kept)
+
+
 def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
     """Read an image file as RGB uint8; a clear error names a missing or unreadable file."""
     path = Path(path)
     if not path.is_file():
         raise ImageReadError(f"{path}: image file not found")
-    data = np.fromfile(path, dtype=np.uint8)
+    data = np.frombuffer(without_png_colour_profile(path.read_bytes()), dtype=np.uint8)
     image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise ImageReadError(f"{path}: cannot decode image (unreadable, truncated or not an image)")
