@@ -70,3 +70,38 @@ def test_bad_settings_are_refused():
         ResizeCrop(size=(0, 10))
     with pytest.raises(ValueError, match="leaves no image"):
         ResizeCrop(crop=(9, 9)).output_size(20, 20)
+
+
+def test_working_size_keeps_the_aspect_at_about_the_training_area():
+    from salientvo.data.transform import working_size
+
+    train = (320, 240)
+    assert working_size(640, 480, train) == (320, 240)  # hospital, TUM
+    assert working_size(1224, 368, train) == (504, 152)  # KITTI 06: scale 0.4131
+    assert working_size(752, 480, train) == (348, 220)  # EuRoC: scale 0.4608
+    assert working_size(4000, 3000, train) == (320, 240)
+    # up to 1.5 times the training area, and smaller frames: as they are (never scaled up)
+    assert working_size(352, 256, train) == (352, 256)
+    assert working_size(160, 120, train) == (160, 120)
+    assert working_size(400, 300, train) == (320, 240)  # 1.56 times the area
+
+
+def test_frame_size_choices_and_their_intrinsics():
+    from salientvo.data.transform import FrameSize, FrameSizeMode
+
+    auto = FrameSize.parse("auto")
+    half = auto.transform(640, 480, (320, 240))
+    assert half.size == (320, 240)
+    # pixel centres map exactly: c' = (c + 1/2)·s − 1/2
+    assert half.intrinsics((500.0, 501.0, 319.5, 239.5), 640, 480) == pytest.approx(
+        (250.0, 250.5, 159.5, 119.5)
+    )
+    assert half(np.zeros((480, 640, 3), np.uint8)).shape == (240, 320, 3)
+    assert auto.transform(640, 480, None).is_identity  # weights without a training size
+    assert FrameSize.parse("none").transform(640, 480, (320, 240)).is_identity
+    fixed = FrameSize.parse("400x300")
+    assert fixed.mode is FrameSizeMode.FIXED and fixed.transform(640, 480, None).size == (400, 300)
+    assert fixed.transform(400, 300, None).is_identity and str(fixed) == "400x300"
+    for bad in ("big", "640", "2x2", "-3x4"):
+        with pytest.raises(ValueError, match="auto', 'none' or WIDTHxHEIGHT"):
+            FrameSize.parse(bad)

@@ -21,6 +21,7 @@ from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.geometry.trajectory import Trajectory
 from salientvo.nn.precision import Precision
 from salientvo.vo.config import PatchSelectionMode
+from salientvo.vo.odometry import FrameResult, TrackingStatus
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +94,7 @@ class RecordingOdometry:
 
     def track(self, image, timestamp, K):
         self.frames.append((tuple(image.shape), timestamp, K.clone()))
+        return FrameResult(len(self.frames) - 1, timestamp, SE3.identity(), TrackingStatus.TRACKING)
 
     def finish(self):
         stamps = torch.tensor([f[1] for f in self.frames], dtype=torch.float64)
@@ -106,7 +108,8 @@ def test_the_odometry_gets_transformed_frames_every_stride_th_frame(
 
     def fake_build(vo_config, weights, **_kwargs):
         configs.append(vo_config)
-        return type("Setup", (), {"odometry": RecordingOdometry(recorded)})()
+        setup = {"odometry": RecordingOdometry(recorded), "training_size": (320, 240)}
+        return type("Setup", (), setup)()
 
     monkeypatch.setattr(run, "build_odometry", fake_build)
     calibration = Calibration(80.0, 81.0, 47.5, 35.5)
@@ -118,7 +121,7 @@ def test_the_odometry_gets_transformed_frames_every_stride_th_frame(
     assert {f[0] for f in recorded} == {(3, 240, 320)}
     sx, sy = 352 / 96, 256 / 72
     want = [80.0 * sx, 81.0 * sy, (47.5 + 0.5) * sx - 0.5 - 16, (35.5 + 0.5) * sy - 0.5 - 8]
-    torch.testing.assert_close(recorded[0][2], torch.tensor(want))
+    torch.testing.assert_close(recorded[0][2], torch.tensor(want))  # the split's, not auto
     (vo,) = configs
     assert (vo.nms_radius, vo.removal_window, vo.seed) == (1, 18, 1)
 

@@ -77,9 +77,29 @@ def test_weights_round_trip_with_the_architecture_in_the_metadata(tmp_path):
     net = random_network(SMALL, 3)
     save_weights(net, tmp_path / "w.safetensors", metadata={"trained_on": "nothing"})
     back = load_weights(tmp_path / "w.safetensors")
-    assert back.config == SMALL
+    assert back.config == SMALL and back.training_size is None
     for k, v in net.state_dict().items():
         assert torch.equal(v, back.state_dict()[k])
+    net.training_size = (320, 240)
+    save_weights(net, tmp_path / "sized.safetensors")
+    assert load_weights(tmp_path / "sized.safetensors").training_size == (320, 240)
+
+
+def test_the_shipped_model_records_its_training_size():
+    from salientvo.models import shipped_weights
+
+    assert load_weights(shipped_weights(CPU_NETWORK)).training_size == (320, 240)
+
+
+def test_a_bad_training_size_is_refused(tmp_path):
+    from safetensors.torch import save_file
+
+    state = random_network(SMALL, 0).state_dict()
+    for bad in ("320", "0x240", "axb"):
+        meta = {"salientvo.network": SMALL.to_json(), "salientvo.training_size": bad}
+        save_file(state, str(tmp_path / "w.safetensors"), metadata=meta)
+        with pytest.raises(WeightsError, match=r"invalid salientvo\.training_size"):
+            load_weights(tmp_path / "w.safetensors")
 
 
 def test_bad_weights_files_give_clear_errors(tmp_path):

@@ -21,7 +21,7 @@ from salientvo.cli.main import main
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
-from salientvo.nn.network import random_network
+from salientvo.nn.network import load_weights, random_network
 from salientvo.train.clips import DataSource, read_training_sequences
 from salientvo.train.config import PerturbedStart, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
@@ -156,6 +156,9 @@ def test_pose_and_refine_run_without_depth_and_list_their_data(
     assert json.loads((tmp_path / "pose" / "config.json").read_text())["init"] is None
     metrics = (tmp_path / "pose" / "metrics.csv").read_text()
     assert "val_ate" in metrics.splitlines()[0]
+    # the weights record the frame size they were trained at
+    clip = recipe.pose.clip
+    assert load_weights(pose.weights).training_size == (clip.width, clip.height)
 
 
 def _with_photo_flow(recipe, weight: float = 1.0):
@@ -295,7 +298,7 @@ def test_cli_errors_are_one_line(sequence_root: Path, tmp_path: Path, capsys) ->
                 str(tmp_path / "r"),
             ]
         )
-        == 1
+        == 2
     )
     assert "error:" in capsys.readouterr().err
     code = main(
@@ -311,7 +314,7 @@ def test_cli_errors_are_one_line(sequence_root: Path, tmp_path: Path, capsys) ->
             "--resume",
         ]
     )
-    assert code == 1 and "no checkpoint" in capsys.readouterr().err
+    assert code == 2 and "no checkpoint" in capsys.readouterr().err
 
 
 def _cli(args: list[str], processes: int) -> subprocess.CompletedProcess:

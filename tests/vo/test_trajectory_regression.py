@@ -1,12 +1,12 @@
 """Regression guard: the shipped model's trajectories, bit for bit.
 
-The odometry with the shipped weights and the ``cpu`` preset (``salientvo eval`` defaults,
-native image size, trial 0) on the four shared real sequences, and ``salientvo demo``,
-must give exactly the trajectories recorded in ``tests/vo/expected/`` (TUM files written
-with ``repr`` floats, so equal text is equal float64 values). A change of the odometry or
-the network code that is meant to leave the computation alone must pass this unchanged; a
-change that is meant to alter it rewrites the files (``pytest --update-expected``) in a
-commit of its own, with its measured effect.
+The odometry with the shipped weights and the ``cpu`` preset (``salientvo eval`` defaults
+but ``--resize none``, the native image size; trial 0) on the four shared real sequences,
+and ``salientvo demo``, must give exactly the trajectories recorded in
+``tests/vo/expected/`` (TUM files written with ``repr`` floats, so equal text is equal
+float64 values). A change of the odometry or the network code that is meant to leave the
+computation alone must pass this unchanged; a change that is meant to alter it rewrites the
+files (``pytest --update-expected``) in a commit of its own, with its measured effect.
 
 Floating-point results depend on the CPU's vector instruction set, the torch build and the
 thread count: the exact comparison runs where those match the recording
@@ -56,7 +56,8 @@ def _run_shared(name: str, tmp_path: Path) -> Path:
     dataset, folder = SHARED_CASES[name]
     root = shared_sequence(folder.split("/")[0]).parent / folder
     out = tmp_path / "eval"
-    assert main(["eval", "--dataset", dataset, "--root", str(root), "--out", str(out)]) == 0
+    args = ["eval", "--dataset", dataset, "--root", str(root), "--resize", "none"]
+    assert main([*args, "--out", str(out)]) == 0
     (found,) = out.glob("*/trial_0.txt")
     return found
 

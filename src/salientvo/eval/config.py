@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 
-from salientvo.data.transform import ResizeCrop
+from salientvo.data.transform import FrameSize, FrameSizeMode, ResizeCrop
 from salientvo.nn.precision import Precision, check_precision
 from salientvo.vo.config import PRESETS, PatchSelectionMode, VOConfig
 
@@ -61,6 +61,9 @@ class EvalConfig:
     #: (width, height) the undistorted frames are resized to, and (x, y) cropped per side
     resize: tuple[int, int] | None = None
     crop: tuple[int, int] = (0, 0)
+    #: without a split's resize: the frame size policy (salientvo.data.transform.FrameSize:
+    #: "auto", the weights' working size; "none"; or "WxH")
+    frame_size: str = FrameSizeMode.NATIVE.value
     #: odometry settings replacing the preset's (None: the preset's)
     nms_radius: int | None = None
     #: patch selection at inference (None: the preset's)
@@ -85,6 +88,9 @@ class EvalConfig:
         if self.selection is not None:
             object.__setattr__(self, "selection", PatchSelectionMode(self.selection))
         check_precision(self.precision, torch.device(self.device))
+        FrameSize.parse(self.frame_size)  # ValueError for a bad one
+        if not self.frames.is_identity and self.frame_size != FrameSizeMode.NATIVE.value:
+            raise ValueError("a frame size policy cannot be combined with a split's resizing")
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}")
         if self.trials < 1 or self.stride < 1:
@@ -93,7 +99,17 @@ class EvalConfig:
 
     @property
     def frames(self) -> ResizeCrop:
+        """The split's resizing and cropping (identity without a split)."""
         return ResizeCrop(self.resize, self.crop)
+
+    def frame_transform(
+        self, width: int, height: int, training_size: tuple[int, int] | None
+    ) -> ResizeCrop:
+        """The transform of ``width``×``height`` frames: the split's, else the frame size
+        policy's for weights trained at ``training_size``."""
+        if not self.frames.is_identity:
+            return self.frames
+        return FrameSize.parse(self.frame_size).transform(width, height, training_size)
 
     def vo_config(self, trial: int = 0) -> VOConfig:
         """The preset with this configuration's overrides and the trial's seed."""

@@ -21,9 +21,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tqdm import tqdm
 
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
+from salientvo.data.transform import ResizeCrop
 from salientvo.eval.config import (
     CONFIG_FILE,
     GROUND_TRUTH_FILE,
@@ -36,6 +38,9 @@ from salientvo.eval.config import (
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.trajectory import Trajectory, TUMWriter, atomic_write_text
 from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
+
+#: seconds between progress bar refreshes
+PROGRESS_INTERVAL_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -60,19 +65,21 @@ def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter
         precision=config.precision,
     )
     prepare = FramePreparer(seq.calibration)
-    transform = config.frames
+    transform: ResizeCrop | None = None
     K: torch.Tensor | None = None
     frames = 0
-    for index in _frame_indices(seq, config.stride):
-        undistorted = prepare(seq.image(index), str(seq.image_paths[index]))
-        if K is None:
-            h, w = undistorted.shape[:2]
-            K = torch.tensor(transform.intrinsics(seq.calibration.intrinsics, w, h))
-        image = transform(undistorted)
-        setup.odometry.track(
-            torch.from_numpy(image).permute(2, 0, 1).contiguous(), float(seq.timestamps[index]), K
-        )
-        frames += 1
+    indices = list(_frame_indices(seq, config.stride))
+    with tqdm(indices, unit="frame", desc=seq.name, mininterval=PROGRESS_INTERVAL_S) as bar:
+        for index in bar:
+            undistorted = prepare(seq.image(index), str(seq.image_paths[index]))
+            if transform is None or K is None:
+                h, w = undistorted.shape[:2]
+                transform = config.frame_transform(w, h, setup.training_size)
+                K = torch.tensor(transform.intrinsics(seq.calibration.intrinsics, w, h))
+            image = torch.from_numpy(transform(undistorted)).permute(2, 0, 1).contiguous()
+            result = setup.odometry.track(image, float(seq.timestamps[index]), K)
+            bar.set_postfix_str(result.status.value)
+            frames += 1
     writer.finish(setup.odometry.finish())
     return frames
 

@@ -2,7 +2,9 @@
 
 Weights are safetensors files (no pickle: loading a file cannot run code) whose metadata
 holds the architecture (``salientvo.network``: the :class:`NetworkConfig` as JSON), so a
-weights file alone rebuilds its network.
+weights file alone rebuilds its network, and the frame size it was trained at
+(``salientvo.training_size``, ``WIDTHxHEIGHT``; absent in files of other origins), from
+which the odometry's working size follows (salientvo.data.transform.working_size).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from salientvo.nn.update import UpdateOperator
 METADATA_KEY = "salientvo.network"
 FORMAT_KEY = "salientvo.format"
 FORMAT_VERSION = "1"
+TRAINING_SIZE_KEY = "salientvo.training_size"
 
 
 class WeightsError(ValueError):
@@ -39,6 +42,8 @@ class SalientVONet(nn.Module):
     def __init__(self, config: NetworkConfig) -> None:
         super().__init__()
         self.config = config
+        #: (width, height) of the frames the weights were trained on, where known
+        self.training_size: tuple[int, int] | None = None
         self.fnet = matching_encoder(config)
         self.inet = context_encoder(config)
         self.update = UpdateOperator(config)
@@ -71,7 +76,10 @@ def save_weights(
 ) -> None:
     from safetensors.torch import save_file
 
-    meta = {METADATA_KEY: model.config.to_json(), FORMAT_KEY: FORMAT_VERSION, **(metadata or {})}
+    meta = {METADATA_KEY: model.config.to_json(), FORMAT_KEY: FORMAT_VERSION}
+    if model.training_size is not None:
+        meta[TRAINING_SIZE_KEY] = "{}x{}".format(*model.training_size)
+    meta.update(metadata or {})
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -119,4 +127,17 @@ def load_weights(path: str | os.PathLike[str], device: torch.device | str = "cpu
             f"{path}: tensors do not fit the architecture in its metadata: " + "; ".join(details)
         )
     model.load_state_dict(state)
+    model.training_size = _training_size(path, metadata.get(TRAINING_SIZE_KEY))
     return model.to(device)
+
+
+def _training_size(path: Path, text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise WeightsError(f"{path}: invalid {TRAINING_SIZE_KEY} {text!r} (WIDTHxHEIGHT)") from None
+    if min(width, height) <= 0:
+        raise WeightsError(f"{path}: invalid {TRAINING_SIZE_KEY} {text!r} (WIDTHxHEIGHT)")
+    return (width, height)

@@ -118,6 +118,11 @@ def _optimizer(params: list[torch.nn.Parameter], config: OptimConfig):
     return optimizer, scheduler
 
 
+def has_checkpoint(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a complete checkpoint to resume from."""
+    return (Path(run_dir) / CHECKPOINT_DIR / STATE_FILE).is_file()
+
+
 def _save_checkpoint(
     run_dir: Path, model, optimizer, scheduler, task: TrainingTask, step: int, skipped: int
 ) -> None:
@@ -253,7 +258,7 @@ def _train(
     params = task.parameters()
     optimizer, scheduler = _optimizer(params, config)
     start, skipped = 0, 0
-    if resume and (run_dir / CHECKPOINT_DIR / STATE_FILE).is_file():
+    if resume and has_checkpoint(run_dir):
         start, skipped = _load_checkpoint(run_dir, model, optimizer, scheduler, task)
     elif resume:
         raise TrainingError(f"{run_dir}: no checkpoint to resume from")

@@ -45,6 +45,7 @@ from salientvo.train.loop import (
     RunResult,
     SampleLoss,
     TrainingError,
+    has_checkpoint,
     train,
 )
 from salientvo.train.losses import ScaleMode
@@ -337,15 +338,24 @@ class PoseTask:
 # --------------------------------------------------------------------------- running
 
 
-def _initial_model(recipe: Recipe, init: str | os.PathLike[str] | None, seed: int) -> SalientVONet:
+def _initial_model(
+    recipe: Recipe,
+    init: str | os.PathLike[str] | None,
+    seed: int,
+    training_size: tuple[int, int],
+) -> SalientVONet:
+    """The stage's start (random or ``init``), marked with the stage's frame size
+    (``training_size``, width and height), which its weights files record."""
     if init is None:
-        return random_network(recipe.network, seed=seed)
-    model = load_weights(init)
-    if model.config != recipe.network:
-        raise TrainingError(
-            f"{init}: its architecture ({model.config}) is not the '{recipe.name}' recipe's "
-            f"({recipe.network})"
-        )
+        model = random_network(recipe.network, seed=seed)
+    else:
+        model = load_weights(init)
+        if model.config != recipe.network:
+            raise TrainingError(
+                f"{init}: its architecture ({model.config}) is not the '{recipe.name}' "
+                f"recipe's ({recipe.network})"
+            )
+    model.training_size = training_size
     return model
 
 
@@ -366,7 +376,6 @@ def _write_run_files(
     init: str | os.PathLike[str] | None,
     resume: bool,
 ) -> None:
-    run_dir.mkdir(parents=True, exist_ok=True)
     config = {"recipe": recipe.name, "stage": stage, "network": asdict(recipe.network)}
     config["init"] = _init_record(init)
     config["settings"] = asdict(settings)
@@ -374,7 +383,10 @@ def _write_run_files(
     config = json.loads(json.dumps(config, default=str))
     manifest = json.loads(json.dumps(task.manifest()))
     if resume:
+        if not has_checkpoint(run_dir):
+            raise TrainingError(f"{run_dir}: no checkpoint to resume from")
         _check_same_run(run_dir, config, manifest)
+    run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True))
     atomic_write_text(run_dir / MANIFEST_FILE, json.dumps(manifest, indent=2))
 
@@ -423,7 +435,8 @@ def run_pretrain(
         if resume and (run_dir / WEIGHTS_FILE).is_file():  # this sub-stage is finished
             weights = run_dir / WEIGHTS_FILE
             continue
-        model = _initial_model(recipe, weights, stage.optim.seed).to(device)
+        size = (stage.homography.width, stage.homography.height)
+        model = _initial_model(recipe, weights, stage.optim.seed, size).to(device)
         task = PretrainTask(model, stage, photos)
         # --resume continues the sub-stage in progress; the next one starts afresh.
         can_resume = resume and (run_dir / CHECKPOINT_DIR).is_dir()
@@ -472,7 +485,8 @@ def run_pose_stage(
     train_names = {p.sequence.image_paths[0].resolve() for p in sequences}
     if any(p.sequence.image_paths[0].resolve() in train_names for p in held_out):
         raise TrainingError("a validation sequence is also a training sequence")
-    model = _initial_model(recipe, init, settings.optim.seed).to(device)
+    size = (settings.clip.width, settings.clip.height)
+    model = _initial_model(recipe, init, settings.optim.seed, size).to(device)
     weights = [source.weight for source in sources]
     task = PoseTask(model, settings, sequences, held_out, info, photos, monitor, source_of, weights)
     run_dir = Path(out)

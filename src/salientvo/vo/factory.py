@@ -31,6 +31,8 @@ class OdometrySetup:
     #: where the weights came from ("random init (seed S)" or the file)
     weights: str
     random_weights: bool
+    #: (width, height) the weights were trained at, where the file records it
+    training_size: tuple[int, int] | None = None
 
 
 def build_odometry(
@@ -61,5 +63,8 @@ def build_odometry(
         precision=precision,
     )
     return OdometrySetup(
-        VisualOdometry(predictor, config, on_final_pose=on_final_pose), label, random_weights
+        VisualOdometry(predictor, config, on_final_pose=on_final_pose),
+        label,
+        random_weights,
+        network.training_size,
     )
