@@ -35,12 +35,21 @@ def _save(fig, path: str | os.PathLike[str]) -> Path:
     return path
 
 
+#: the narrowest confidence range the patch picture's colours span
+MIN_CONFIDENCE_SPAN = 0.01
+#: axis unit of a trajectory drawn without ground truth (monocular: up to scale)
+UNSCALED_UNIT = "the estimate's units, up to scale"
+
+
 def plot_trajectory(
     estimate: Trajectory,
     path: str | os.PathLike[str],
     reference: Trajectory | None = None,
     title: str = "",
+    unit: str = "m",
 ) -> Path:
+    """Top and side views of ``estimate`` (and ``reference``, drawn under it), with start
+    and end marked; axes in ``unit`` (metres for an estimate aligned to a reference)."""
     plt = _pyplot()
     est = estimate.positions.numpy()
     fig, axes = plt.subplots(1, 2, figsize=(11, 5))
@@ -49,12 +58,13 @@ def plot_trajectory(
         sign_b = -1.0 if lb.startswith("-") else 1.0
         if reference is not None:
             ref = reference.positions.numpy()
-            ax.plot(ref[:, a], sign_b * ref[:, b], color="0.5", lw=2, label="reference")
+            ax.plot(ref[:, a], sign_b * ref[:, b], color="0.5", lw=2, label="ground truth")
         ax.plot(est[:, a], sign_b * est[:, b], color="tab:blue", lw=1.5, label="estimate")
         ax.plot(est[:1, a], sign_b * est[:1, b], "o", color="tab:green", label="start")
+        ax.plot(est[-1:, a], sign_b * est[-1:, b], "s", color="tab:red", label="end")
         ax.set_title(name)
-        ax.set_xlabel(la)
-        ax.set_ylabel(lb)
+        ax.set_xlabel(f"{la} ({unit})")
+        ax.set_ylabel(f"{lb} ({unit})")
         ax.axis("equal")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best")
@@ -92,6 +102,19 @@ def write_ply(
     return path
 
 
+def confidence_range(confidence: np.ndarray) -> tuple[float, float]:
+    """The range a frame's patch colours span: its finite confidences' own (widened to
+    ``MIN_CONFIDENCE_SPAN`` about them when they are nearly equal; (0, 1) with none)."""
+    finite = confidence[np.isfinite(confidence)]
+    if not finite.size:
+        return (0.0, 1.0)
+    low, high = float(finite.min()), float(finite.max())
+    if high - low < MIN_CONFIDENCE_SPAN:
+        middle = (low + high) / 2
+        return (middle - MIN_CONFIDENCE_SPAN / 2, middle + MIN_CONFIDENCE_SPAN / 2)
+    return (low, high)
+
+
 def plot_patch_confidence(
     image: np.ndarray,
     centres: np.ndarray,
@@ -101,7 +124,8 @@ def plot_patch_confidence(
     title: str = "",
 ) -> Path:
     """A frame (H, W, 3) uint8 with its patches (centres (M, 2) image pixels, squares of
-    ``patch_px``) coloured by their confidence in [0, 1] (grey: no edge yet)."""
+    ``patch_px``) coloured by their confidence over the frame's own range (grey: no edge
+    yet), each labelled with its value; the colour bar gives the range."""
     plt = _pyplot()
     from matplotlib.patches import Rectangle
 
@@ -109,16 +133,19 @@ def plot_patch_confidence(
     fig, ax = plt.subplots(figsize=(8, 8 * h / w + 0.6))
     ax.imshow(image)
     cmap = plt.get_cmap("RdYlGn")
+    norm = plt.Normalize(*confidence_range(confidence))
+    half = patch_px / 2
     for (x, y), c in zip(centres, confidence, strict=True):
-        colour = "0.6" if not np.isfinite(c) else cmap(float(c))
-        half = patch_px / 2
+        colour = "0.6" if not np.isfinite(c) else cmap(norm(float(c)))
         ax.add_patch(
             Rectangle(
                 (x - half, y - half), patch_px, patch_px, fill=False, edgecolor=colour, lw=1.8
             )
         )
-    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1))
-    fig.colorbar(mappable, ax=ax, fraction=0.035, pad=0.02, label="confidence (mean Σ)")
+        if np.isfinite(c):
+            ax.text(x, y - half - 1, f"{c:.2f}", color=colour, fontsize=6, ha="center", va="bottom")
+    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=norm)
+    fig.colorbar(mappable, ax=ax, fraction=0.035, pad=0.02, label="confidence (mean Σ), this frame")
     ax.set_axis_off()
     if title:
         ax.set_title(title)

@@ -95,6 +95,10 @@ class PatchConfidence:
 class PointCloud:
     points: torch.Tensor  # (N, 3) world
     colours: torch.Tensor  # (N, 3) uint8
+    #: (N,) the frame (index in the input order of tracked frames) each point's patch is from
+    frames: torch.Tensor
+    #: (N, 2) the patch centre in that frame, image pixels
+    pixels: torch.Tensor
 
 
 class VisualOdometry:
@@ -137,6 +141,8 @@ class VisualOdometry:
         self.lost_rule = LostRule(c.lost_confidence, c.lost_relative, c.lost_history_frames)
         self.retired_points: list[torch.Tensor] = []
         self.retired_colours: list[torch.Tensor] = []
+        self.retired_frames: list[torch.Tensor] = []
+        self.retired_pixels: list[torch.Tensor] = []
 
     # ------------------------------------------------------------------ public API
     def track(self, image: torch.Tensor, timestamp: float, intrinsics: torch.Tensor) -> FrameResult:
@@ -190,6 +196,18 @@ class VisualOdometry:
         ts = [self.timestamps[f] for f in range(self.count)]
         return Trajectory.from_poses(ts, SE3(torch.stack(poses)))
 
+    def current_trajectory(self) -> Trajectory:
+        """The current pose estimates (final or not) of every processed frame that has one,
+        without finishing: what an interrupted run can still write. A frame whose
+        :meth:`track` was cut short before it entered the graph is left out."""
+        frames = [
+            f for f in range(self.count) if f in self.graph.frame_ids or f in self.anchors.anchors
+        ]
+        if not frames:
+            return Trajectory.from_poses([], SE3(torch.zeros(0, 7, dtype=torch.float64)))
+        poses = [self.pose_of(f).data for f in frames]
+        return Trajectory.from_poses([self.timestamps[f] for f in frames], SE3(torch.stack(poses)))
+
     def predicted_pose(self, frame_id: int, timestamp: float) -> torch.Tensor:
         """Where a new frame would start: the pose prior's guess from the graph (the resume
         pose for an empty graph)."""
@@ -225,14 +243,24 @@ class VisualOdometry:
         )
 
     def points(self) -> PointCloud:
-        """The patch point cloud: world points and their colours."""
+        """The patch point cloud: world points, their colours, and where each was seen."""
         g = self.graph
-        current = [g.frame_points(i) for i in range(len(g))]
-        pts = self.retired_points + current
+        pts = self.retired_points + [g.frame_points(i) for i in range(len(g))]
         cols = self.retired_colours + list(g.colours)  # every frame was added with its colours
+        frames = self.retired_frames + [self._patch_frames(i) for i in range(len(g))]
+        pixels = self.retired_pixels + [feature_to_image(g.centres[i]) for i in range(len(g))]
         if not pts:
-            return PointCloud(torch.zeros(0, 3), torch.zeros(0, 3, dtype=torch.uint8))
-        return PointCloud(torch.cat(pts), torch.cat(cols))
+            return PointCloud(
+                torch.zeros(0, 3),
+                torch.zeros(0, 3, dtype=torch.uint8),
+                torch.zeros(0, dtype=torch.long),
+                torch.zeros(0, 2),
+            )
+        return PointCloud(torch.cat(pts), torch.cat(cols), torch.cat(frames), torch.cat(pixels))
+
+    def _patch_frames(self, position: int) -> torch.Tensor:
+        count = self.graph.centres[position].shape[0]
+        return torch.full((count,), self.graph.frame_ids[position], dtype=torch.long)
 
     # ------------------------------------------------------------------ the updates
     def _initialise(self) -> None:
@@ -348,6 +376,8 @@ class VisualOdometry:
         self.anchors.finalise(g.frame_ids[0], SE3(g.poses[0]), g)
         self.retired_points.append(g.frame_points(0))
         self.retired_colours.append(g.colours[0])
+        self.retired_frames.append(self._patch_frames(0))
+        self.retired_pixels.append(feature_to_image(g.centres[0]))
         self._remove_position(0)
 
     def _report_final(self, frame: int, pose: SE3) -> None:
