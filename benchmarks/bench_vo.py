@@ -15,6 +15,13 @@ each sequence a second time and says whether the two trajectories are bit-identi
 determinism check for a CUDA device, where the CLI runs under deterministic algorithms).
 ``--long N`` additionally tracks an N-frame sequence with the CPU preset at 320×240 and
 prints the resident memory every N/10 frames (it must stay flat).
+
+``--real`` tracks the shared real sequences instead (TartanAir hospital, KITTI 06, TUM fr3,
+EuRoC V1_01; ``../shared/data/sequences``) with the CPU preset and the shipped model, at
+their native size and at the model's working size (what ``salientvo run`` uses by
+default), frames decoded and undistorted beforehand: frames per second, the median and
+95th percentile of the time per frame (wall clock, and the process's CPU time, which
+another job on the machine disturbs less) and the time per stage.
 """
 
 from __future__ import annotations
@@ -32,8 +39,15 @@ import numpy as np
 import torch
 
 from salientvo.cli.runtime import deterministic_cuda, tune_allocator
+from salientvo.data.datasets import read_sequence_folder
+from salientvo.data.folder import FramePreparer
+from salientvo.data.sequence import ImageSequence
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
+from salientvo.data.transform import FrameSize
+from salientvo.models import shipped_weights
+from salientvo.nn.config import CPU_NETWORK
+from salientvo.nn.network import load_weights
 from salientvo.nn.precision import Precision
 from salientvo.vo.config import PRESETS
 from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
@@ -61,6 +75,58 @@ class TrackTiming:
     stage_ms: dict[str, float]  # per frame
     mean_edges: float
     T_world_cam: torch.Tensor  # (N, 7) the final trajectory
+    #: (N,) milliseconds of each frame's track(): wall clock, and the process's CPU time
+    frame_ms: np.ndarray
+    frame_cpu_ms: np.ndarray
+
+
+def track_images(
+    images: list[torch.Tensor],
+    timestamps: list[float],
+    K: torch.Tensor,
+    preset: str,
+    report_memory_every: int = 0,
+    precision: Precision = Precision.FLOAT32,
+    device: str = "cpu",
+    static_flow: float | None = 0.0,
+) -> TrackTiming:
+    """Track ``images`` (3, H, W) with the preset's default network; ``static_flow`` None
+    keeps the preset's static-start probe (0: off, every frame a full update)."""
+    config = replace(PRESETS[preset], seed=0)
+    if static_flow is not None:
+        config = replace(config, static_flow=static_flow)
+    setup = build_odometry(
+        config,
+        None,
+        device=device,
+        network_if_random=PRESET_NETWORKS[preset],
+        precision=precision,
+    )
+    vo = setup.odometry
+    synchronise = torch.cuda.synchronize if device.startswith("cuda") else lambda: None
+    synchronise()
+    wall, cpu = [], []
+    tic = time.perf_counter()
+    for i, (image, timestamp) in enumerate(zip(images, timestamps, strict=True)):
+        frame_tic, frame_cpu = time.perf_counter(), time.process_time()
+        vo.track(image, timestamp, K)
+        synchronise()
+        wall.append(time.perf_counter() - frame_tic)
+        cpu.append(time.process_time() - frame_cpu)
+        if report_memory_every and (i + 1) % report_memory_every == 0:
+            print(f"  frame {i + 1}: {rss_mib():.0f} MiB resident, {len(vo.graph)} graph frames")
+    seconds = time.perf_counter() - tic
+    stages = dict(vo.stage_seconds)
+    stages.update(vo.predictor.stage_seconds)
+    frames = len(images)
+    return TrackTiming(
+        frames_per_second=frames / seconds,
+        stage_ms={k: 1000 * stages.get(k, 0.0) / frames for k in STAGES},
+        mean_edges=float(np.mean(vo.edge_counts)) if vo.edge_counts else 0.0,
+        T_world_cam=vo.finish().T_world_cam.data,
+        frame_ms=1000 * np.asarray(wall),
+        frame_cpu_ms=1000 * np.asarray(cpu),
+    )
 
 
 def track(
@@ -71,38 +137,60 @@ def track(
     precision: Precision = Precision.FLOAT32,
     device: str = "cpu",
 ) -> TrackTiming:
+    """A rendered sequence, looped to ``frames`` frames, at 10 frames/s."""
     seq = read_tartanair(folder)
-    config = replace(PRESETS[preset], seed=0, static_flow=0.0)
-    setup = build_odometry(
-        config,
-        None,
-        device=device,
-        network_if_random=PRESET_NETWORKS[preset],
-        precision=precision,
-    )
-    vo = setup.odometry
     K = torch.tensor(seq.calibration.intrinsics)
     images = [
         torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous()
         for i in range(min(frames, len(seq)))
     ]
-    synchronise = torch.cuda.synchronize if device.startswith("cuda") else lambda: None
-    synchronise()
-    tic = time.perf_counter()
-    for i in range(frames):
-        vo.track(images[i % len(images)], float(i) / 10.0, K)
-        if report_memory_every and (i + 1) % report_memory_every == 0:
-            print(f"  frame {i + 1}: {rss_mib():.0f} MiB resident, {len(vo.graph)} graph frames")
-    synchronise()
-    seconds = time.perf_counter() - tic
-    stages = dict(vo.stage_seconds)
-    stages.update(vo.predictor.stage_seconds)
-    return TrackTiming(
-        frames_per_second=frames / seconds,
-        stage_ms={k: 1000 * stages.get(k, 0.0) / frames for k in STAGES},
-        mean_edges=float(np.mean(vo.edge_counts)),
-        T_world_cam=vo.finish().T_world_cam.data,
+    looped = [images[i % len(images)] for i in range(frames)]
+    stamps = [float(i) / 10.0 for i in range(frames)]
+    return track_images(looped, stamps, K, preset, report_memory_every, precision, device)
+
+
+def _real_frames(
+    seq: ImageSequence, frame_size: FrameSize, training_size: tuple[int, int] | None
+) -> tuple[list[torch.Tensor], torch.Tensor, tuple[int, int]]:
+    """A sequence's frames as ``salientvo run`` prepares them: undistorted, cropped to the
+    stride, at ``frame_size``; their intrinsics and (width, height)."""
+    prepare = FramePreparer(seq.calibration)
+    frames = [prepare(seq.image(i), str(seq.image_paths[i])) for i in range(len(seq))]
+    h, w = frames[0].shape[:2]
+    transform = frame_size.transform(w, h, training_size)
+    K = torch.tensor(transform.intrinsics(seq.calibration.intrinsics, w, h))
+    images = [torch.from_numpy(transform(f)).permute(2, 0, 1).contiguous() for f in frames]
+    return images, K, transform.output_size(w, h)
+
+
+def real_table(precision: Precision, device: str) -> None:
+    """The shared real sequences at native and working size, CPU preset, shipped model."""
+    from _common import SEQUENCES
+
+    training_size = load_weights(shipped_weights(CPU_NETWORK)).training_size
+    header = (
+        "| sequence | size | frames | frames/s | p50 ms | p95 ms | p95 / p50 | CPU p50 ms | "
+        "CPU p95 / p50 | " + " | ".join(f"{s} ms" for s in STAGES) + " | edges |"
     )
+    print(header + "\n|" + "---|" * (header.count("|") - 1))
+    for folder in sorted(p for p in SEQUENCES.iterdir() if p.is_dir()):
+        _, seq = read_sequence_folder(folder)
+        for choice in (FrameSize.parse("none"), FrameSize.parse("auto")):
+            images, K, size = _real_frames(seq, choice, training_size)
+            stamps = [float(t) for t in seq.timestamps]
+            timing = track_images(
+                images, stamps, K, "cpu", precision=precision, device=device, static_flow=None
+            )
+            wall, cpu = timing.frame_ms, timing.frame_cpu_ms
+            p50, p95 = np.percentile(wall, 50), np.percentile(wall, 95)
+            c50, c95 = np.percentile(cpu, 50), np.percentile(cpu, 95)
+            cells = " | ".join(f"{timing.stage_ms[s]:.1f}" for s in STAGES)
+            print(
+                f"| {folder.name} | {size[0]}x{size[1]} ({choice}) | {len(images)} | "
+                f"{timing.frames_per_second:.2f} | {p50:.1f} | {p95:.1f} | {p95 / p50:.2f} | "
+                f"{c50:.1f} | {c95 / c50:.2f} | {cells} | {timing.mean_edges:.0f} |",
+                flush=True,
+            )
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -124,6 +212,9 @@ def main() -> None:
         "--paper-frames", type=int, default=None, help="frames for the paper preset (default all)"
     )
     parser.add_argument("--twice", action="store_true", help="check two runs are bit-identical")
+    parser.add_argument(
+        "--real", action="store_true", help="the shared real sequences instead (see above)"
+    )
     args = parser.parse_args()
     tune_allocator()
     deterministic_cuda(args.device)
@@ -134,6 +225,9 @@ def main() -> None:
         else f"{os.cpu_count()} CPUs ({platform.machine()}), {torch.get_num_threads()} threads"
     )
     print(f"torch {torch.__version__}, {device_name}, {precision.value}")
+    if args.real:
+        real_table(precision, args.device)
+        return
     header = "| preset | size | frames/s | " + " | ".join(f"{s} ms" for s in STAGES) + " | edges |"
     if args.twice:
         header += " two runs identical |"

@@ -59,3 +59,40 @@ def test_deterministic_algorithms_are_switched_on_for_cuda_only(monkeypatch):
     assert "CUBLAS_WORKSPACE_CONFIG" not in os.environ
     assert runtime.deterministic_cuda("cuda:0") is True and calls == [True]
     assert os.environ["CUBLAS_WORKSPACE_CONFIG"] == runtime.CUBLAS_WORKSPACE
+
+
+def _help(capsys, *command: str) -> str:
+    with pytest.raises(SystemExit) as info:
+        main([*command, "--help"])
+    assert info.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_help_shows_defaults_and_no_docstring_markup(capsys):
+    run = _help(capsys, "run")
+    assert "(default: cpu)" in run and "(default: 0)" in run  # --preset, --skip
+    assert "(default: None)" not in run
+    score = _help(capsys, "score")
+    assert "(default: 0.01)" in score  # --max-diff
+    for text in (run, score, _help(capsys, "eval"), _help(capsys, "train")):
+        assert "``" not in text and ":func:" not in text
+
+
+def test_each_training_stage_shows_its_own_options_and_every_recipe(capsys):
+    pose = _help(capsys, "train", "pose")
+    assert "--flow-gate-every" in pose and "--val" in pose
+    pretrain = _help(capsys, "train", "pretrain")
+    assert "--flow-gate-every" not in pretrain and "a folder of photos" in pretrain
+    for text in (pose, pretrain):
+        assert "small            the shipped CPU model" in text
+        assert "experiments/train_experimental.py" in text
+
+
+def test_indented_help_blocks_stay_as_written():
+    from salientvo.cli.runtime import HelpFormatter, plain_text
+
+    assert plain_text("``a`` and :func:`b` and `c`") == "a and b and c"
+    text = "A long paragraph " * 8 + "\n\n  kept   as\n  written\n\nend"
+    filled = HelpFormatter("prog")._fill_text(text, 40, "")
+    assert "\n  kept   as\n  written\n" in filled
+    assert max(len(line) for line in filled.splitlines()) <= 40

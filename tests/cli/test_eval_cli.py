@@ -154,3 +154,30 @@ def test_graph_settings_are_saved_with_the_run_and_a_bad_one_is_one_clear_error(
     err = capsys.readouterr().err
     assert err.startswith("salientvo eval: error: ") and "patch_lifetime" in err, err
     assert "Traceback" not in err and not bad.exists()
+
+
+def test_the_frame_size_policy_is_saved_and_cannot_override_a_split(tmp_path, capsys):
+    seq = write_tum_sequence(tmp_path / "rgbd_dataset_freiburg1_xyz")
+    baseline = ("--method", "constant-pose")
+    assert main(eval_args("tum", seq, tmp_path / "auto", *baseline)) == 0
+    assert json.loads((tmp_path / "auto" / "eval_config.json").read_text())["frame_size"] == "auto"
+    assert main(eval_args("tum", seq, tmp_path / "fixed", *baseline, "--resize", "320x240")) == 0
+    saved = json.loads((tmp_path / "fixed" / "eval_config.json").read_text())
+    assert saved["frame_size"] == "320x240"
+    capsys.readouterr()
+    split = ("--split", "paper", "--resize", "none")
+    assert main(eval_args("tum", seq, tmp_path / "split", *baseline, *split)) == 2
+    assert "--resize conflicts with --split paper" in capsys.readouterr().err
+    assert main(eval_args("tum", seq, tmp_path / "bad", *baseline, "--resize", "big")) == 2
+    assert "WIDTHxHEIGHT" in capsys.readouterr().err
+
+
+def test_eval_config_frame_transform_follows_the_policy():
+    from salientvo.eval.config import EvalConfig
+
+    assert EvalConfig(frame_size="auto").frame_transform(640, 480, (320, 240)).size == (320, 240)
+    assert EvalConfig().frame_transform(640, 480, (320, 240)).is_identity  # library: native
+    split = EvalConfig(resize=(352, 256), crop=(16, 8))
+    assert split.frame_transform(640, 480, (320, 240)).size == (352, 256)
+    with pytest.raises(ValueError, match="cannot be combined"):
+        EvalConfig(resize=(352, 256), frame_size="auto")

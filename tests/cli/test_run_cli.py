@@ -107,40 +107,118 @@ def test_weights_from_a_file(sequence, tmp_path):
     assert len(Trajectory.load_tum(tmp_path / "t.txt")) == 12
 
 
-def test_an_interrupted_run_leaves_a_valid_file_with_its_finished_poses(sequence, tmp_path):
-    # Many copies of the frames, so the run is still going when it is killed.
-    images = tmp_path / "many"
-    images.mkdir()
-    for k in range(200):
-        os.link(sequence / "image_left" / f"{k % FRAMES:06d}_left.png", images / f"{k:06d}.png")
+def _many_frames(sequence: Path, folder: Path, count: int = 200) -> Path:
+    """Many copies of the frames, so that a run is still going when it is stopped."""
+    folder.mkdir()
+    for k in range(count):
+        os.link(sequence / "image_left" / f"{k % FRAMES:06d}_left.png", folder / f"{k:06d}.png")
+    return folder
+
+
+def _start_and_stop(sequence: Path, tmp_path: Path, signum: int, after_poses: int = 20):
+    images = _many_frames(sequence, tmp_path / "many")
     out = tmp_path / "traj.txt"
+    command = ["-m", "salientvo", "run", "--images", images, "--calib", sequence / "calib.txt"]
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "salientvo",
-            "run",
-            "--images",
-            str(images),
-            "--calib",
-            str(sequence / "calib.txt"),
-            "--out",
-            str(out),
-        ],
+        [sys.executable, *map(str, command), "--out", str(out)],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
-        if out.is_file() and len(out.read_text().splitlines()) >= 20:
+        if out.is_file() and len(out.read_text().splitlines()) >= after_poses:
             break
         time.sleep(0.2)
-    assert proc.poll() is None, "the run finished before it could be interrupted"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    assert proc.poll() is None, "the run finished before it could be stopped"
+    proc.send_signal(signum)
+    _, stderr = proc.communicate(timeout=120)
+    return proc.returncode, stderr, out
+
+
+def test_a_killed_run_leaves_a_valid_file_with_its_final_poses(sequence, tmp_path):
+    code, _, out = _start_and_stop(sequence, tmp_path, signal.SIGKILL)
+    assert code == -signal.SIGKILL
     traj = Trajectory.load_tum(out)  # every line is a complete pose
     assert len(traj) >= 20
     assert bool(np.isfinite(traj.T_world_cam.data.numpy()).all())
+
+
+@pytest.mark.parametrize(
+    ("signum", "code", "reason"),
+    [(signal.SIGINT, 130, "interrupted (SIGINT)"), (signal.SIGTERM, 143, "terminated (SIGTERM)")],
+)
+def test_an_interrupted_run_writes_every_pose_estimated_so_far(
+    sequence, tmp_path, signum, code, reason
+):
+    returncode, stderr, out = _start_and_stop(sequence, tmp_path, signum)
+    assert returncode == code, stderr
+    assert reason in stderr and "Traceback" not in stderr
+    header = out.read_text().splitlines()[0]
+    assert header.startswith("# salientvo run stopped after") and reason in header
+    # a pose for every frame tracked: the final ones and those still in the window
+    tracked = int(header.split("after ")[1].split(" input frames")[0])
+    traj = Trajectory.load_tum(out)
+    assert len(traj) >= tracked - 1 and len(traj) > 20
+    assert f"{len(traj)} poses" in header
+    assert bool(np.isfinite(traj.T_world_cam.data.numpy()).all())
+
+
+def test_an_unreadable_frame_writes_the_poses_before_it(sequence, tmp_path):
+    images = sequence / "image_left"
+    folder = tmp_path / "truncated"
+    folder.mkdir()
+    for k in range(12):
+        os.link(images / f"{k:06d}_left.png", folder / f"{k:06d}.png")
+    (folder / "000012.png").write_bytes((images / "000012_left.png").read_bytes()[:200])
+    out = tmp_path / "traj.txt"
+    proc = run_cli("--images", folder, "--calib", sequence / "calib.txt", "--out", out)
+    assert proc.returncode == 2
+    assert "000012.png: cannot decode" in proc.stderr and "Traceback" not in proc.stderr
+    assert out.read_text().startswith("# salientvo run stopped after 12 input frames")
+    assert len(Trajectory.load_tum(out)) == 12
+
+
+def test_a_run_that_fails_early_leaves_an_existing_trajectory_as_it_was(sequence, tmp_path):
+    images = sequence / "image_left"
+    calib = sequence / "calib.txt"
+    out = tmp_path / "traj.txt"
+    out.write_text("0 0 0 0 0 0 0 1\n")
+    before = out.read_bytes()
+    (tmp_path / "bad.safetensors").write_bytes(b"garbage")
+    small = tmp_path / "small"
+    small.mkdir()
+    cv2.imwrite(str(small / "0.png"), np.zeros((8, 8, 3), np.uint8))
+    (tmp_path / "a_file").write_text("")
+    cases = [
+        (["--images", images, "--weights", tmp_path / "bad.safetensors"], "not a readable"),
+        (["--images", small], "too small"),
+        (["--images", images, "--plot", tmp_path / "a_file" / "p.png"], "is not a folder"),
+        (["--images", images, "--save-ply", tmp_path], "is a folder, not a file"),
+    ]
+    for args, message in cases:
+        proc = run_cli(*args, "--calib", calib, "--out", out)
+        assert proc.returncode == 2 and message in proc.stderr, (args, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert out.read_bytes() == before, args
+    proc = run_cli("--images", images, "--calib", calib, "--out", tmp_path)
+    assert proc.returncode == 2 and "--out" in proc.stderr and "is a folder" in proc.stderr
+
+
+def test_a_video_that_ends_early_is_tracked_with_a_warning(sequence, tmp_path):
+    video = tmp_path / "v.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (160, 120))
+    for k in range(FRAMES):
+        writer.write(cv2.imread(str(sequence / "image_left" / f"{k:06d}_left.png")))
+    writer.release()
+    data = video.read_bytes()
+    video.write_bytes(data[: len(data) // 2])
+    out = tmp_path / "traj.txt"
+    proc = run_cli("--images", video, "--calib", sequence / "calib.txt", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    assert f"of the {FRAMES} frames its header declares" in proc.stderr
+    decoded = int(proc.stderr.split("the video ended after ")[1].split(" ")[0])
+    assert 0 < decoded < FRAMES and len(Trajectory.load_tum(out)) == decoded
 
 
 def test_bad_inputs_give_one_clear_line_and_a_nonzero_exit(sequence, tmp_path):
@@ -162,6 +240,7 @@ def test_bad_inputs_give_one_clear_line_and_a_nonzero_exit(sequence, tmp_path):
     (tmp_path / "video.mp4").write_bytes(b"not a video")
     (tmp_path / "ts.txt").write_text("0.0\n0.1\n")
     (tmp_path / "bad.safetensors").write_bytes(b"garbage")
+    (tmp_path / "calib.bin").write_bytes(bytes(range(128, 256)))
     out = tmp_path / "o.txt"
     cases = [
         (["--images", tmp_path / "none", "--calib", calib], "no such folder or video file"),
@@ -173,6 +252,7 @@ def test_bad_inputs_give_one_clear_line_and_a_nonzero_exit(sequence, tmp_path):
             "focal lengths must be positive",
         ),
         (["--images", images, "--calib", tmp_path / "calib_nan.txt"], "cannot parse"),
+        (["--images", images, "--calib", tmp_path / "calib.bin"], "not a text file"),
         (["--images", truncated, "--calib", calib], "000003.png: cannot decode"),
         (
             ["--images", mixed, "--calib", calib],
@@ -231,3 +311,97 @@ def test_a_preset_without_shipped_weights_says_so_loudly(sequence, tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert "RANDOM initialisation" in proc.stderr
+
+
+def test_ground_truth_is_scored_and_drawn_and_a_bad_one_refused_first(sequence, tmp_path):
+    out, plot = tmp_path / "traj.txt", tmp_path / "traj.png"
+    common = ["--images", sequence / "image_left", "--calib", sequence / "calib.txt"]
+    # --fps 1: frame k at k s, as the TartanAir pose file's line index
+    proc = run_cli(*common, "--out", out, "--fps", 1, "--gt", sequence / "pose_left.txt",
+                   "--plot", plot)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert f"ATE (sim3) against {sequence / 'pose_left.txt'}: rmse" in proc.stdout
+    assert plot.stat().st_size > 0
+    (tmp_path / "gt.bin").write_bytes(bytes(range(128, 256)))
+    out.write_text("keep\n")
+    proc = run_cli(*common, "--out", out, "--fps", 1, "--gt", tmp_path / "gt.bin")
+    assert proc.returncode == 2 and "--gt" in proc.stderr and "not a text file" in proc.stderr
+    assert out.read_text() == "keep\n"
+
+
+def test_a_calibration_file_for_another_image_size_is_refused_before_tracking(sequence, tmp_path):
+    calib = tmp_path / "camchain.yaml"
+    calib.write_text(
+        "cam0:\n  camera_model: pinhole\n  intrinsics: [80, 80, 80, 60]\n"
+        "  distortion_model: radtan\n  distortion_coeffs: [0, 0, 0, 0]\n  resolution: [320, 240]\n"
+    )
+    proc = run_cli("--images", sequence / "image_left", "--calib", calib, "--out", tmp_path / "t")
+    assert proc.returncode == 2
+    assert "image is 160x120, but the calibration is for 320x240 images" in proc.stderr
+    assert proc.stderr.count("\n") == 1 and not (tmp_path / "t").exists()
+
+
+def test_large_frames_are_tracked_at_the_working_size_unless_told_otherwise(tmp_path):
+    out = tmp_path / "seq"
+    render_sequence(SynthConfig(frames=3, seed=3, width=640, height=480), out)
+    (out / "calib.txt").write_text("320 320 319.5 239.5\n")
+    common = ["--images", out / "image_left", "--calib", out / "calib.txt", "--fps", 10]
+    proc = run_cli(*common, "--out", tmp_path / "a.txt")
+    assert proc.returncode == 0, proc.stderr
+    assert "frames 640x480 tracked at 320x240 (the working size of weights trained at 320x240" in (
+        proc.stdout
+    )
+    assert len(Trajectory.load_tum(tmp_path / "a.txt")) == 3  # the same frames' poses
+    proc = run_cli(*common, "--out", tmp_path / "b.txt", "--resize", "none")
+    assert proc.returncode == 0 and "frames tracked at 640x480" in proc.stdout
+    proc = run_cli(*common, "--out", tmp_path / "c.txt", "--resize", "400x300")
+    assert proc.returncode == 0 and "tracked at 400x300 (--resize)" in proc.stdout
+    proc = run_cli(*common, "--out", tmp_path / "d.txt", "--resize", "huge")
+    assert proc.returncode == 2 and "'auto', 'none' or WIDTHxHEIGHT" in proc.stderr
+
+
+def test_a_colmap_project_holds_the_frames_and_the_trajectory(sequence, tmp_path):
+    pycolmap = pytest.importorskip("pycolmap", reason="pycolmap (the test extra) is not installed")
+    out, project = tmp_path / "traj.txt", tmp_path / "colmap"
+    proc = run_cli("--images", sequence / "image_left", "--calib", sequence / "calib.txt",
+                   "--out", out, "--fps", 10, "--save-colmap", project)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    model = pycolmap.Reconstruction(str(project / "sparse" / "0"))
+    trajectory = Trajectory.load_tum(out)
+    assert model.num_images() == FRAMES == len(trajectory)
+    assert model.num_points3D() > 0
+    names = sorted(p.name for p in (sequence / "image_left").iterdir())
+    for k, name in enumerate(names):
+        image = model.find_image_with_name(Path(name).stem + ".png")
+        assert (project / "images" / image.name).is_file()
+        T_cam_world = torch.linalg.inv(trajectory.T_world_cam.matrix()[k])[:3, :].numpy()
+        assert np.allclose(image.cam_from_world().matrix(), T_cam_world, atol=1e-6)
+
+
+def test_a_recorded_live_view_holds_every_frame(sequence, tmp_path):
+    chunk = pytest.importorskip("rerun.chunk", reason="rerun-sdk (the viz extra) is not installed")
+    recording = tmp_path / "run.rrd"
+    proc = run_cli("--images", sequence / "image_left", "--calib", sequence / "calib.txt",
+                   "--out", tmp_path / "t.txt", "--fps", 10, "--viz-save", recording)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert f"open it with: rerun {recording}" in proc.stdout
+    rows: dict[str, int] = {}
+    for piece in chunk.RrdReader(str(recording)).store().stream():
+        rows[str(piece.entity_path)] = rows.get(str(piece.entity_path), 0) + piece.num_rows
+    assert rows["/image"] == FRAMES and rows["/world/camera"] == FRAMES
+    assert rows["/image/patches"] >= FRAMES - 1  # every frame once the graph has one
+    assert rows["/world/points"] >= 2 and rows["/world/trajectory"] >= 2  # and at the end
+
+
+def test_a_dataset_sequence_brings_its_calibration_times_and_ground_truth(sequence, tmp_path):
+    out = tmp_path / "t.txt"
+    proc = run_cli("--sequence", sequence, "--out", out, "--max-frames", 12)
+    assert proc.returncode == 0, proc.stderr
+    assert f"{sequence}: a tartanair sequence of {FRAMES} frames" in proc.stdout
+    assert f"ATE (sim3) against the ground truth of {sequence}: rmse" in proc.stdout
+    # TartanAir frames are timestamped by index
+    assert Trajectory.load_tum(out).timestamps.tolist() == [float(k) for k in range(12)]
+    proc = run_cli("--sequence", sequence, "--calib", sequence / "calib.txt", "--out", out)
+    assert proc.returncode == 2 and "no --calib" in proc.stderr
+    proc = run_cli("--images", sequence / "image_left", "--out", out)
+    assert proc.returncode == 2 and "--images needs --calib" in proc.stderr

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from salientvo.cli.runtime import EXIT_INPUT
 from salientvo.data.synthetic.effects import parse_effects
 from salientvo.data.synthetic.motion import MotionConfig, MotionKind
 from salientvo.data.synthetic.scene import SceneFamily
@@ -87,7 +88,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__,
     )
     p.add_argument("--out", type=Path, default=Path("salientvo-demo"), help="output folder")
-    p.add_argument("--frames", type=int, default=DEMO_FRAMES)
+    p.add_argument("--frames", type=int, default=DEMO_FRAMES, help="frames to render and track")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="scene and camera path seed")
     p.add_argument("--weights", type=Path, default=None, help="weights (default: shipped model)")
     p.set_defaults(handler=main)
@@ -99,7 +100,7 @@ def main(args: argparse.Namespace) -> int:
             f"salientvo demo: error: --frames must be at least {CPU_PRESET.init_frames + 2}",
             file=sys.stderr,
         )
-        return 2
+        return EXIT_INPUT
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     config = demo_config(args.frames, args.seed)
@@ -112,7 +113,7 @@ def main(args: argparse.Namespace) -> int:
         )
     except WeightsError as exc:
         print(f"salientvo demo: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INPUT
     if setup.random_weights:
         print(RANDOM_WEIGHTS_WARNING, file=sys.stderr)
     vo = setup.odometry

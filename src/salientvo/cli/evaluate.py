@@ -21,9 +21,10 @@ from pathlib import Path
 
 import torch
 
-from salientvo.cli.runtime import deterministic_cuda
+from salientvo.cli.runtime import EXIT_INPUT, deterministic_cuda
 from salientvo.data.datasets import Dataset, find_sequences, sequence_folders
 from salientvo.data.sequence import DatasetFormatError, ImageSequence
+from salientvo.data.transform import FrameSizeMode
 from salientvo.eval.config import EvalConfig, Method
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import RunRecord, run_benchmark
@@ -45,7 +46,9 @@ class UsageError(ValueError):
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("eval", help="evaluate on a benchmark dataset", description=__doc__)
-    p.add_argument("--dataset", required=True, choices=[d.value for d in Dataset])
+    p.add_argument(
+        "--dataset", required=True, choices=[d.value for d in Dataset], help="dataset layout"
+    )
     p.add_argument("--root", required=True, type=Path, help="a dataset root or one sequence folder")
     p.add_argument(
         "--sequences", default=None, help="comma-separated sequence names (default: all)"
@@ -59,14 +62,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=Method.ODOMETRY.value,
         help="the odometry, or the constant-pose baseline (every frame at the identity)",
     )
-    p.add_argument("--trials", type=int, default=1)
+    p.add_argument(
+        "--trials", type=int, default=1, help="runs per sequence (seeds --seed, --seed + 1, …)"
+    )
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
         default=None,
         help=f"odometry preset (default {DEFAULT_PRESET}; {SPLIT_PRESET} with --split)",
     )
-    p.add_argument("--weights", type=Path, default=None)
+    p.add_argument(
+        "--weights", type=Path, default=None, help="network weights (default: the shipped model)"
+    )
     p.add_argument(
         "--stride",
         type=int,
@@ -86,13 +93,20 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="the BA leaves out edges reprojected further than this many 1/4-resolution "
         "pixels outside the image (default: the preset's)",
     )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first trial")
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument(
         "--precision",
         choices=[p.value for p in Precision],
         default=Precision.FLOAT32.value,
         help="the network's arithmetic (float16: CUDA only)",
+    )
+    p.add_argument(
+        "--resize",
+        default=None,
+        metavar="auto|none|WxH",
+        help="frame size for the network (as salientvo run's; default auto, the weights' "
+        "working size; a --split sets its own)",
     )
     p.add_argument("--out", required=True, type=Path, help="results folder")
     p.set_defaults(handler=main)
@@ -154,7 +168,9 @@ def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> Eva
         "image_margin_px": args.image_margin,
     }
     if split is None:
-        return EvalConfig(**common)
+        return EvalConfig(**common, frame_size=args.resize or FrameSizeMode.AUTO.value)
+    if args.resize is not None:
+        raise UsageError(f"--resize conflicts with --split {args.split} (it sets the frame size)")
     return EvalConfig(
         **common,
         max_diff=split.max_diff_s,
@@ -182,10 +198,10 @@ def main(args: argparse.Namespace) -> int:
         sequences = _sequences(args, split)
     except (UsageError, SplitError, DatasetFormatError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INPUT
     if config.device.startswith("cuda") and not torch.cuda.is_available():
         print(f"{PROG}: error: --device cuda: no CUDA device is available", file=sys.stderr)
-        return 2
+        return EXIT_INPUT
     deterministic_cuda(config.device)
     if config.method is Method.ODOMETRY and args.weights is None:
         shipped = shipped_weights(PRESET_NETWORKS[config.preset])
@@ -197,7 +213,7 @@ def main(args: argparse.Namespace) -> int:
         run_benchmark(sequences, config, args.out, on_run=_report)
     except (FileExistsError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INPUT
     score_and_report(args.out, {s.name: len(s) for s in sequences})
     print((args.out / "results.md").read_text())
     return 0

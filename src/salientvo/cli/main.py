@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
 from salientvo import __version__
 from salientvo.cli import demo, evaluate, run, score, selfcheck, synth, train
-from salientvo.cli.runtime import tune_allocator
+from salientvo.cli.runtime import EXIT_INPUT, EXIT_INTERRUPTED, CommandParser, tune_allocator
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser() -> CommandParser:
+    parser = CommandParser(
         prog="salientvo",
         description="Salient sparse visual odometry with pose-only supervision.",
     )
@@ -33,13 +32,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not hasattr(args, "handler"):
         parser.print_help()
-        return 2
+        return EXIT_INPUT
     tune_allocator()
     try:
         return int(args.handler(args))
     except KeyboardInterrupt:
         print("salientvo: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

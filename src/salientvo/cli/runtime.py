@@ -11,10 +11,18 @@ input gives the same trajectory there too (:func:`deterministic_cuda`).
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import ctypes
 import ctypes.util
 import os
+import re
+import signal
 import sys
+import textwrap
+import threading
+from collections.abc import Iterator
+from pathlib import Path
 
 import torch
 
@@ -53,3 +61,107 @@ def deterministic_cuda(device: str) -> bool:
     os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", CUBLAS_WORKSPACE)
     torch.use_deterministic_algorithms(True)
     return True
+
+
+def output_path_problem(path: Path) -> str | None:
+    """Why a file cannot be written at ``path`` (without creating anything), or None: it
+    is a folder, or an existing file that is read-only, or its nearest existing ancestor is
+    not a writable folder."""
+    if path.is_dir():
+        return f"{path}: is a folder, not a file"
+    if path.exists():
+        return None if os.access(path, os.W_OK) else f"{path}: the file is read-only"
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        return f"{path}: {ancestor} is not a folder"
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        return f"{path}: cannot write in {ancestor}"
+    return None
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread (see :func:`sigterm_raises`): an interruption,
+    like SIGINT's KeyboardInterrupt."""
+
+
+#: exit statuses of every command: success, bad input or usage (argparse's too), a
+#: training run stopped by its monitor, and the shell's for SIGINT and SIGTERM
+EXIT_OK = 0
+EXIT_INPUT = 2
+EXIT_TRAINING_STOPPED = 3
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """Within the block, SIGTERM raises :class:`Terminated` (so that finished work can be
+    written) instead of ending the process; the previous handler is restored after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum: int, _frame: object) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+#: reStructuredText markup of docstrings: ``literal``, :role:`target` and `interpreted`
+_RST_MARKUP = re.compile(r"(?::[a-z]+:)?`{1,2}([^`]+)`{1,2}")
+
+
+def plain_text(text: str) -> str:
+    """Docstring text without its reStructuredText markup (``x``, :func:`x`, `x` → x)."""
+    return _RST_MARKUP.sub(r"\1", text)
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help of every command: defaults shown (where there is one to show), docstring markup
+    removed, and paragraphs with indented lines (examples, lists, tables) kept as written
+    while the others are wrapped."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        help_text = action.help or ""
+        default = action.default
+        unset = default is None or default is False or default == argparse.SUPPRESS
+        if unset or "default" in help_text:
+            return help_text
+        if action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
+            return f"{help_text} (default: %(default)s)" if help_text else "default: %(default)s"
+        return help_text
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        paragraphs = re.split(r"\n\s*\n", textwrap.dedent(plain_text(text)).strip("\n"))
+        filled = []
+        for paragraph in paragraphs:
+            lines = paragraph.splitlines()
+            if any(line.startswith(" ") for line in lines[1:]) or lines[0].startswith(" "):
+                filled.append("\n".join(indent + line for line in lines))
+            else:
+                words = " ".join(paragraph.split())
+                filled.append(
+                    textwrap.fill(
+                        words,
+                        width,
+                        initial_indent=indent,
+                        subsequent_indent=indent,
+                        break_on_hyphens=False,
+                    )
+                )
+        return "\n\n".join(filled)
+
+
+class CommandParser(argparse.ArgumentParser):
+    """The parser of the command and of every sub-command (they inherit its class): the
+    project's :class:`HelpFormatter`."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from salientvo.cli.runtime import EXIT_INPUT
 from salientvo.data.synthetic.effects import parse_effects
 from salientvo.data.synthetic.motion import MotionConfig, MotionKind
 from salientvo.data.synthetic.scene import SceneFamily
@@ -43,9 +44,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "textureless), each optionally =STRENGTH in [0, 1], e.g. 'lights,motion_blur=0.4'.",
     )
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--frames", type=int, default=100, help="frames per sequence (default 100)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scene", choices=[f.value for f in SceneFamily], default="room")
+    p.add_argument("--frames", type=int, default=100, help="frames per sequence")
+    p.add_argument("--seed", type=int, default=0, help="scene, camera path and effects seed")
+    p.add_argument(
+        "--scene", choices=[f.value for f in SceneFamily], default="room", help="scene family"
+    )
     p.add_argument(
         "--motion",
         choices=[k.value for k in MotionKind],
@@ -53,7 +56,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="camera motion (default: driving on a street, walk elsewhere)",
     )
     p.add_argument("--speed", type=float, default=None, help="camera speed in m/s")
-    p.add_argument("--fps", type=float, default=10.0)
+    p.add_argument("--fps", type=float, default=10.0, help="frame rate of the camera path")
     p.add_argument("--effects", default="none", help="photometric effects (see above)")
     p.add_argument("--size", type=_size, default=(640, 480), help="WIDTHxHEIGHT (default 640x480)")
     p.add_argument(
@@ -121,7 +124,7 @@ def main(args: argparse.Namespace) -> int:
         config = _config(args)
     except ValueError as exc:
         print(f"salientvo synth: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INPUT
     jobs = [("", config)] if args.sequences == 1 else dataset_configs(args.sequences, config)
     tic = time.perf_counter()
     total = 0
@@ -133,7 +136,7 @@ def main(args: argparse.Namespace) -> int:
                 result = render(job, out, overwrite=args.overwrite, on_frame=lambda _: bar.update())
             except (FileExistsError, RuntimeError) as exc:
                 print(f"salientvo synth: error: {exc}", file=sys.stderr)
-                return 1
+                return EXIT_INPUT
             bar.update(job.frames - bar.n)
         total += result.rendered
         if result.rendered == 0:

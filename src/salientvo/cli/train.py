@@ -14,7 +14,13 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from salientvo.cli.runtime import deterministic_cuda
+from salientvo.cli.runtime import (
+    EXIT_INPUT,
+    EXIT_OK,
+    EXIT_TRAINING_STOPPED,
+    deterministic_cuda,
+    output_path_problem,
+)
 from salientvo.data.images import ImageReadError
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.eval.flow import FlowCorrectionConfig, flow_correction
@@ -24,7 +30,7 @@ from salientvo.train.clips import DataSource, find_posed_sequences
 from salientvo.train.distributed import init_from_env
 from salientvo.train.loop import TrainingError
 from salientvo.train.recipes import RECIPES, Recipe, with_seed
-from salientvo.train.stages import TrainingMonitor, run_pose_stage, run_pretrain
+from salientvo.train.stages import CONFIG_FILE, TrainingMonitor, run_pose_stage, run_pretrain
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.predictor import NetworkPredictor
 
@@ -44,74 +50,118 @@ SHIPPED = "shipped"
 GATE_OFFSET_PX = 4.0
 
 
-def add_parser(
-    subparsers: argparse._SubParsersAction, recipes: dict[str, Recipe] | None = None
-) -> None:
-    """The ``train`` command with these recipes to choose from (default: the maintained
-    ones, :data:`salientvo.train.recipes.RECIPES`)."""
-    recipes = RECIPES if recipes is None else recipes
-    p = subparsers.add_parser(
-        "train",
-        help="train a network: homography pre-training, pose-only training, salient refining",
-        description=__doc__,
+#: what each maintained recipe is for (``--help``)
+RECIPE_SUMMARIES = {
+    "paper": "the paper's schedule and network (a GPU's work)",
+    "small": "the shipped CPU model: CPU network at 320x240, shorter clips, fewer patches",
+    "finetune": "adapt a trained model (--init shipped or given weights) to your recordings",
+    "micro": "minutes per stage on a CPU: for tests",
+}
+EXPERIMENTAL_NOTE = (
+    "Experimental recipes (docs/training.md) run from a source checkout with "
+    "'python experiments/train_experimental.py STAGE --recipe NAME ...'."
+)
+DATA_HELP = {
+    "pretrain": "a folder of photos (the homography pre-training)",
+    "pose": "a folder of sequences with poses in any layout salientvo eval reads (TartanAir, "
+    "7-Scenes, TUM, EuRoC, KITTI, OIVIO, folder); repeatable, each with an optional sampling "
+    "weight (default 1)",
+}
+DATA_HELP["refine"] = DATA_HELP["pose"]
+STAGE_HELP = {
+    "pretrain": "self-supervised homography pre-training on photos (features, then flow)",
+    "pose": "pose-only training on posed sequences",
+    "refine": "salient-patch refining on posed sequences",
+}
+
+
+def _recipes_epilog(recipes: dict[str, Recipe]) -> str:
+    lines = ["recipes:"]
+    for name in sorted(recipes):
+        lines.append(f"  {name:<16} {RECIPE_SUMMARIES.get(name, 'experimental')}")
+    if set(recipes) <= set(RECIPE_SUMMARIES):
+        lines += ["", EXPERIMENTAL_NOTE]
+    return "\n".join(lines)
+
+
+def _common_options(recipes: dict[str, Recipe]) -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--recipe", choices=sorted(recipes), default="small", help="training recipe (see below)"
     )
-    p.add_argument("stage", choices=["pretrain", "pose", "refine"])
-    p.add_argument("--recipe", choices=sorted(recipes), default="small")
-    p.add_argument(
-        "--data",
-        required=True,
-        action="append",
-        metavar="PATH[:WEIGHT]",
-        help="pretrain: a folder of photos; pose/refine: a folder of sequences with poses in "
-        "any layout salientvo eval reads (TartanAir, 7-Scenes, TUM, EuRoC, KITTI, OIVIO, "
-        "folder), repeatable, each with an optional sampling weight (default 1)",
-    )
-    p.add_argument("--out", required=True, type=Path, help="run folder")
-    p.add_argument(
+    common.add_argument("--out", required=True, type=Path, help="run folder")
+    common.add_argument(
         "--init",
         default=None,
         help="start from these weights (.safetensors), or 'shipped' for the shipped model of "
         "the recipe's architecture",
     )
-    p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
-    p.add_argument(
-        "--val", type=Path, default=None, help="held-out sequences for validation ATE (pose)"
-    )
-    p.add_argument(
+    common.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
+    common.add_argument(
         "--stop-after",
         type=int,
         default=None,
         help="stop (with a checkpoint) after this many steps; continue later with --resume",
     )
-    p.add_argument(
-        "--photos",
-        type=Path,
-        default=None,
-        help="pose/refine: photos for the recipe's homography flow term, where it has one",
-    )
-    p.add_argument(
+    common.add_argument(
         "--seed",
         type=int,
         default=None,
         help="training seed of every stage (default: the recipe's, 0); recorded in the run",
     )
+    common.add_argument("--device", default="cpu", help="cpu or cuda")
+    return common
+
+
+def _add_pose_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--val", type=Path, default=None, help="held-out sequences for validation ATE")
+    p.add_argument(
+        "--photos",
+        type=Path,
+        default=None,
+        help="photos for the recipe's homography flow term, where it has one",
+    )
     p.add_argument(
         "--flow-gate-every",
         type=int,
         default=0,
-        help="pose/refine: every N steps, measure how far the network corrects a displaced "
-        "reprojection on the --val sequences (rendered, with depth: salientvo.eval.flow) and "
-        "stop the run if the residual of a 4-pixel displacement after 8 updates is above "
-        "--flow-gate-max-px (default 0: no gate)",
+        help="every N steps, measure how far the network corrects a displaced reprojection "
+        "on the --val sequences (rendered, with depth: salientvo.eval.flow) and stop the run "
+        "if the residual of a 4-pixel displacement after 8 updates is above "
+        "--flow-gate-max-px (0: no gate)",
     )
     p.add_argument(
-        "--flow-gate-max-px",
-        type=float,
-        default=1.0,
-        help="the flow gate's bound, feature pixels (default 1.0)",
+        "--flow-gate-max-px", type=float, default=1.0, help="the flow gate's bound, feature pixels"
     )
-    p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    p.set_defaults(handler=main, recipes=recipes)
+
+
+def add_parser(
+    subparsers: argparse._SubParsersAction, recipes: dict[str, Recipe] | None = None
+) -> None:
+    """The ``train`` command with these recipes to choose from (default: the maintained
+    ones, :data:`salientvo.train.recipes.RECIPES`), one sub-command per stage."""
+    recipes = RECIPES if recipes is None else recipes
+    epilog = _recipes_epilog(recipes)
+    p = subparsers.add_parser(
+        "train",
+        help="train a network: homography pre-training, pose-only training, salient refining",
+        description=__doc__,
+        epilog=epilog,
+    )
+    common = _common_options(recipes)
+    stages = p.add_subparsers(title="stages", metavar="STAGE", dest="stage", required=True)
+    for stage, summary in STAGE_HELP.items():
+        sp = stages.add_parser(
+            stage, parents=[common], help=summary, description=summary, epilog=epilog
+        )
+        sp.add_argument(
+            "--data", required=True, action="append", metavar="PATH[:WEIGHT]", help=DATA_HELP[stage]
+        )
+        if stage == "pretrain":
+            sp.set_defaults(val=None, photos=None, flow_gate_every=0, flow_gate_max_px=1.0)
+        else:
+            _add_pose_options(sp)
+        sp.set_defaults(handler=main, recipes=recipes)
 
 
 def _device(name: str) -> torch.device:
@@ -178,6 +228,9 @@ def main(args: argparse.Namespace) -> int:
         bar.set_postfix({k: f"{metrics[k]:.3g}" for k in SHOWN if k in metrics})
 
     try:
+        problem = output_path_problem(args.out / CONFIG_FILE)
+        if problem is not None:
+            raise TrainingError(f"--out {problem}")
         init = _init_weights(args.init, recipe)
         device = _device(args.device)
         info = init_from_env(device)
@@ -225,18 +278,18 @@ def main(args: argparse.Namespace) -> int:
         ValueError,
     ) as exc:
         print(f"salientvo train: error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_INPUT
     finally:
         if bar is not None:
             bar.close()
     if info.is_main:
         if result.stopped is not None:
             print(f"salientvo train: stopped after step {result.steps_done}: {result.stopped}")
-            return 3
+            return EXIT_TRAINING_STOPPED
         if result.weights.is_file():
             print(f"weights: {result.weights} ({result.steps_done} steps)")
         else:
             print(f"stopped after step {result.steps_done}; continue with --resume")
         if result.skipped_steps:
             print(f"{result.skipped_steps} steps skipped (non-finite gradients)")
-    return 0
+    return EXIT_OK
