@@ -2,13 +2,14 @@
 and the two real sequences with bars, at the model's resolution.
 
     python experiments/weights_ate.py WEIGHTS [WEIGHTS ...] [--trials 1]
-        [--tuning DIR] [--out out/weights_ate]
+        [--tuning DIR] [--out out/weights_ate] [--patch-lifetime N] [--image-margin PX]
 
 ``shipped`` names the shipped model. Per weights: the mean ATE (Sim(3), `salientvo eval`'s
 code, the CPU preset) over ``--trials`` trials on each sequence of the tuning set
 (experiments/_common.py; rendered into ``--tuning`` unless it is there) and on
 tartanair_hospital_p000 (320×240) and kitti_odometry_06_first51 (612×184); printed: a table
-of the tuning set's geometric-mean ATE and the real sequences' ATE.
+of the tuning set's geometric-mean ATE and the real sequences' ATE. ``--patch-lifetime`` and
+``--image-margin`` override the preset's (docs/experiments/hidden-edges.md).
 """
 
 from __future__ import annotations
@@ -44,20 +45,23 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=1)
     parser.add_argument("--tuning", type=Path, default=Path("out/tuning"))
     parser.add_argument("--out", type=Path, default=Path("out/weights_ate"))
+    parser.add_argument("--patch-lifetime", type=int, default=None)
+    parser.add_argument("--image-margin", type=float, default=None)
     args = parser.parse_args()
+    graph = {"patch_lifetime": args.patch_lifetime, "image_margin_px": args.image_margin}
     tuning = tuning_sequences(args.tuning)
     print("| weights | tuning set, geometric mean m | hospital m | KITTI 06 m |")
     print("|---|---|---|---|")
     for index, weights in enumerate(args.weights):
         file = None if weights == "shipped" else weights
         out = args.out / f"w{index}"
-        config = EvalConfig(weights=file, trials=args.trials)
+        config = EvalConfig(weights=file, trials=args.trials, **graph)
         ates = mean_ates(tuning, config, out / "tuning")
         geometric = math.exp(sum(math.log(a) for a in ates.values()) / len(ates))
         real = []
         for name, dataset, folder, size in REAL:
             sequences = find_sequences(dataset, SEQUENCES / folder)
-            config = EvalConfig(weights=file, trials=args.trials, resize=size)
+            config = EvalConfig(weights=file, trials=args.trials, resize=size, **graph)
             scores = mean_ates(sequences, config, out / name)
             real.append(next(iter(scores.values())))
         print(f"| {weights} | {geometric:.3f} | {real[0]:.3f} | {real[1]:.3f} |", flush=True)
