@@ -24,6 +24,8 @@ Variants (ground truth is used by the ``true-*`` ones only, as a diagnostic):
   frame) replaced by the true one; the motion model's translation is kept.
 * ``true-direction``: the same, and the predicted translation turned into the true
   direction (the motion model's length kept: the scale is the estimate's own).
+* ``mean-weight``: every edge's confidence replaced by the mean confidence of the update
+  (per axis): does the network's per-edge Σ help the BA, or would equal weights do?
 * ``feature-gate:T``: each edge's confidence multiplied by sigmoid((c − T) / s), c the
   cosine similarity of the patch's matching features with the target frame's at the
   corrected position (reprojection + δ), s = ``FEATURE_GATE_SOFTNESS``.
@@ -61,7 +63,7 @@ FEATURE_GATE_SOFTNESS = 0.05
 #: frames over which the rotation error is measured
 RPE_WINDOW = 5
 VALUED_KINDS = ("delta-gain", "feature-gate")
-KINDS = ("none", "true-init", "true-rotation", "true-direction", *VALUED_KINDS)
+KINDS = ("none", "true-init", "true-rotation", "true-direction", "mean-weight", *VALUED_KINDS)
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,9 @@ class InterventionPredictor:
         out = self.inner.predict(request)
         if self.variant.kind == "delta-gain":
             return FlowPrediction(out.delta * self.variant.value, out.weight, out.hidden)
+        if self.variant.kind == "mean-weight":
+            mean = out.weight.mean(dim=0, keepdim=True).expand_as(out.weight)
+            return FlowPrediction(out.delta, mean.contiguous(), out.hidden)
         if self.variant.kind == "feature-gate":
             score = feature_agreement(self.inner, request, out.delta)
             gate = torch.sigmoid((score - self.variant.value) / FEATURE_GATE_SOFTNESS)

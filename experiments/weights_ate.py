@@ -3,13 +3,15 @@ and the two real sequences with bars, at the model's resolution.
 
     python experiments/weights_ate.py WEIGHTS [WEIGHTS ...] [--trials 1]
         [--tuning DIR] [--out out/weights_ate] [--patch-lifetime N] [--image-margin PX]
+        [--translation-damping D]
 
 ``shipped`` names the shipped model. Per weights: the mean ATE (Sim(3), `salientvo eval`'s
 code, the CPU preset) over ``--trials`` trials on each sequence of the tuning set
 (experiments/_common.py; rendered into ``--tuning`` unless it is there) and on
 tartanair_hospital_p000 (320×240) and kitti_odometry_06_first51 (612×184); printed: a table
-of the tuning set's geometric-mean ATE and the real sequences' ATE. ``--patch-lifetime`` and
-``--image-margin`` override the preset's (docs/experiments/hidden-edges.md).
+of the tuning set's geometric-mean ATE and the real sequences' ATE. ``--patch-lifetime``,
+``--image-margin`` and ``--translation-damping`` override the preset's
+(docs/experiments/hidden-edges.md, docs/experiments/motion-model.md).
 """
 
 from __future__ import annotations
@@ -47,8 +49,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out/weights_ate"))
     parser.add_argument("--patch-lifetime", type=int, default=None)
     parser.add_argument("--image-margin", type=float, default=None)
+    parser.add_argument("--translation-damping", type=float, default=None)
     args = parser.parse_args()
-    graph = {"patch_lifetime": args.patch_lifetime, "image_margin_px": args.image_margin}
+    graph = {
+        "patch_lifetime": args.patch_lifetime,
+        "image_margin_px": args.image_margin,
+        "translation_damping": args.translation_damping,
+    }
     tuning = tuning_sequences(args.tuning)
     print("| weights | tuning set, geometric mean m | hospital m | KITTI 06 m |")
     print("|---|---|---|---|")
