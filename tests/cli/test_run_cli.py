@@ -164,13 +164,17 @@ def test_an_interrupted_run_writes_every_pose_estimated_so_far(
     assert bool(np.isfinite(traj.T_world_cam.data.numpy()).all())
 
 
-def test_an_unreadable_frame_writes_the_poses_before_it(sequence, tmp_path):
-    images = sequence / "image_left"
-    folder = tmp_path / "truncated"
+def _truncated_after(images: Path, folder: Path, good: int) -> Path:
+    """A folder of the sequence's first ``good`` frames and then a truncated PNG."""
     folder.mkdir()
-    for k in range(12):
+    for k in range(good):
         os.link(images / f"{k:06d}_left.png", folder / f"{k:06d}.png")
-    (folder / "000012.png").write_bytes((images / "000012_left.png").read_bytes()[:200])
+    (folder / f"{good:06d}.png").write_bytes((images / f"{good:06d}_left.png").read_bytes()[:200])
+    return folder
+
+
+def test_an_unreadable_frame_writes_the_poses_before_it(sequence, tmp_path):
+    folder = _truncated_after(sequence / "image_left", tmp_path / "truncated", 12)
     out = tmp_path / "traj.txt"
     proc = run_cli("--images", folder, "--calib", sequence / "calib.txt", "--out", out)
     assert proc.returncode == 2
@@ -228,11 +232,7 @@ def test_bad_inputs_give_one_clear_line_and_a_nonzero_exit(sequence, tmp_path):
     (tmp_path / "calib3.txt").write_text("80 80 80\n")
     (tmp_path / "calib_neg.txt").write_text("-80 80 80 60\n")
     (tmp_path / "calib_nan.txt").write_text("80 x 80 60\n")
-    truncated = tmp_path / "truncated"
-    truncated.mkdir()
-    for k in range(3):
-        os.link(images / f"{k:06d}_left.png", truncated / f"{k:06d}.png")
-    (truncated / "000003.png").write_bytes((images / "000003_left.png").read_bytes()[:200])
+    truncated = _truncated_after(images, tmp_path / "truncated", 3)
     mixed = tmp_path / "mixed"
     mixed.mkdir()
     os.link(images / "000000_left.png", mixed / "0.png")

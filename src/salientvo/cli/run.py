@@ -53,7 +53,7 @@ from salientvo.nn.precision import Precision
 from salientvo.viz.live import CLOUD_EVERY, LiveViewer, ViewerUnavailableError
 from salientvo.vo.config import PRESETS, PatchSelectionMode
 from salientvo.vo.factory import PRESET_NETWORKS, RANDOM_WEIGHTS_WARNING, build_odometry
-from salientvo.vo.odometry import FrameResult, VisualOdometry
+from salientvo.vo.odometry import FrameResult, PointCloud, VisualOdometry
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -360,9 +360,11 @@ def main(args: argparse.Namespace) -> int:
     trajectory = vo.finish()
     writer.finish(trajectory)
     seconds = time.perf_counter() - tic
+    wants_cloud = viewer is not None or args.save_ply is not None or colmap is not None
+    cloud = vo.points() if wants_cloud else None
     if viewer is not None:
         viewer.trajectory(trajectory)
-        viewer.cloud(vo.points())
+        viewer.cloud(cloud)
         viewer.close()
         if args.viz_save is not None:
             print(f"recording: {args.viz_save} (open it with: rerun {args.viz_save})")
@@ -375,13 +377,12 @@ def main(args: argparse.Namespace) -> int:
     if args.save_ply is not None:
         from salientvo.viz.plots import write_ply
 
-        cloud = vo.points()
         ply = write_ply(args.save_ply, cloud.points.numpy(), cloud.colours.numpy())
         print(f"point cloud: {ply} ({len(cloud.points)} points)")
     if colmap is not None:
         size = transform.output_size(*first_size)
         camera_model = PinholeCamera(*size, tuple(intrinsics.tolist()))
-        model = _write_colmap(vo, trajectory, colmap, camera_model)
+        model = _write_colmap(cloud, trajectory, colmap, camera_model)
         images = colmap.folder / IMAGES_DIR
         print(f"COLMAP model: {model} ({len(colmap.names)} images in {images})")
     return EXIT_OK
@@ -394,9 +395,8 @@ def _open_viewer(args: argparse.Namespace) -> LiveViewer | None:
 
 
 def _write_colmap(
-    vo: VisualOdometry, trajectory: Trajectory, images: ColmapImages, camera: PinholeCamera
+    cloud: PointCloud, trajectory: Trajectory, images: ColmapImages, camera: PinholeCamera
 ) -> Path:
-    cloud = vo.points()
     points = ColmapPoints(
         cloud.points.to(torch.float64).numpy(),
         cloud.colours.numpy(),

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from salientvo.data.sequence import Calibration
+from salientvo.data.text_files import read_text_file
 
 YAML_SUFFIXES = (".yaml", ".yml")
 XML_SUFFIX = ".xml"
@@ -69,15 +70,7 @@ class CalibrationFile:
 
 
 def _text(path: Path) -> str:
-    if not path.is_file():
-        problem = "is a folder, not a file" if path.is_dir() else "calibration file not found"
-        raise CalibrationError(f"{path}: {problem}")
-    try:
-        return path.read_text()
-    except UnicodeDecodeError:
-        raise CalibrationError(f"{path}: not a text file (binary content)") from None
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read: {exc.strerror}") from None
+    return read_text_file(path, CalibrationError, missing="calibration file not found")
 
 
 def _numbers(path: Path, name: str, values: Any, counts: tuple[int, ...]) -> list[float]:

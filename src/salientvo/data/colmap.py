@@ -66,7 +66,16 @@ def _cameras(camera: PinholeCamera) -> str:
     )
 
 
-def _images(names: list[str], T_world_cam: SE3, points: ColmapPoints) -> str:
+def _points_by_image(points: ColmapPoints, count: int) -> list[np.ndarray]:
+    """For each of ``count`` images, the indices of the points seen in it, ascending."""
+    order = np.argsort(points.images, kind="stable")
+    bounds = np.searchsorted(points.images[order], np.arange(count + 1))
+    return [order[bounds[i] : bounds[i + 1]] for i in range(count)]
+
+
+def _images(
+    names: list[str], T_world_cam: SE3, by_image: list[np.ndarray], points: ColmapPoints
+) -> str:
     cam_from_world = SE3(T_world_cam.data.to(torch.float64)).inv()
     t = cam_from_world.translation.numpy()
     q = cam_from_world.quaternion.numpy()  # x y z w
@@ -78,23 +87,21 @@ def _images(names: list[str], T_world_cam: SE3, points: ColmapPoints) -> str:
     for i, name in enumerate(names):
         pose = [q[i, 3], q[i, 0], q[i, 1], q[i, 2], *t[i]]
         lines.append(f"{i + 1} {_format(pose)} {CAMERA_ID} {name}")
-        seen = np.nonzero(points.images == i)[0]
         observations = [
-            f"{_format(list(points.pixels[p] + COLMAP_PIXEL_OFFSET))} {p + 1}" for p in seen
+            f"{_format(list(points.pixels[p] + COLMAP_PIXEL_OFFSET))} {p + 1}" for p in by_image[i]
         ]
         lines.append(" ".join(observations))
     return "\n".join(lines) + "\n"
 
 
-def _points(points: ColmapPoints) -> str:
+def _points(by_image: list[np.ndarray], points: ColmapPoints) -> str:
     lines = [
         "# 3D point list with one line of data per point:",
         "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)",
     ]
     # a point's index among its image's 2D points: its rank among the points of that image
     rank = np.zeros(len(points.images), dtype=np.int64)
-    for image in np.unique(points.images):
-        seen = np.nonzero(points.images == image)[0]
+    for seen in by_image:
         rank[seen] = np.arange(len(seen))
     for p in range(len(points.points)):
         r, g, b = (int(v) for v in points.colours[p])
@@ -119,8 +126,9 @@ def write_colmap_model(
     sparse = Path(folder) / SPARSE_DIR
     sparse.mkdir(parents=True, exist_ok=True)
     atomic_write_text(sparse / "cameras.txt", _cameras(camera))
-    atomic_write_text(sparse / "images.txt", _images(names, T_world_cam, points))
-    atomic_write_text(sparse / "points3D.txt", _points(points))
+    by_image = _points_by_image(points, len(names))
+    atomic_write_text(sparse / "images.txt", _images(names, T_world_cam, by_image, points))
+    atomic_write_text(sparse / "points3D.txt", _points(by_image, points))
     return sparse
 
 

@@ -28,6 +28,7 @@ import torch
 from salientvo.data.euroc import read_body_ground_truth, read_sensor_yaml
 from salientvo.data.sequence import DatasetFormatError
 from salientvo.data.tartanair import POSE_VALUES_PER_LINE, ned_to_cv, read_pose_file
+from salientvo.data.text_files import read_text_file
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.trajectory import (
     KITTI_VALUES_PER_LINE,
@@ -58,19 +59,6 @@ class PoseFile:
     note: str | None = None
 
 
-def _read_text(path: Path) -> str:
-    if not path.is_file():
-        raise TrajectoryFormatError(
-            f"{path}: {'is a folder, not a file' if path.is_dir() else 'file not found'}"
-        )
-    try:
-        return path.read_text()
-    except UnicodeDecodeError:
-        raise TrajectoryFormatError(f"{path}: not a text file (binary content)") from None
-    except OSError as exc:
-        raise TrajectoryFormatError(f"{path}: cannot read: {exc.strerror}") from None
-
-
 def _first_fields(path: Path, text: str) -> list[str]:
     for line in text.splitlines():
         stripped = line.strip()
@@ -81,7 +69,7 @@ def _first_fields(path: Path, text: str) -> list[str]:
 
 def read_timestamps(path: Path) -> np.ndarray:
     """One timestamp (s) per non-empty line, e.g. KITTI's ``times.txt``."""
-    text = _read_text(path)
+    text = read_text_file(path, TrajectoryFormatError)
     values = []
     for number, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
@@ -138,7 +126,7 @@ def read_pose_file_any(
     """The trajectory in ``path`` (a format of the module docstring); ``timestamps``: a
     file of timestamps for a file timestamped by line index (refused for the others)."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_text_file(path, TrajectoryFormatError)
     fields = _first_fields(path, text)
     if path.suffix.lower() == EUROC_SUFFIX and len(fields) >= TUM_VALUES_PER_LINE:
         pose_file = _euroc(path)
