@@ -1,6 +1,7 @@
 """Accuracy of the odometry's geometry with a flow oracle in place of the network.
 
-    python benchmarks/bench_oracle_vo.py [--reach PX] [--noise PX] [--preset JSON]
+    python benchmarks/bench_oracle_vo.py [--reach PX] [--noise PX] [--persistent-noise]
+        [--lag SHARE] [--preset JSON]
 
 For each (scene, motion), a seeded 100-frame synthetic sequence at 320×240 is tracked with
 the CPU preset, the network replaced by the flow oracle of :mod:`salientvo.eval.oracle`
@@ -11,7 +12,9 @@ rotation error over 5 frames (rotation RPE) against the mean rotation over 5 fra
 ``--reach PX`` limits the oracle to true reprojections within PX feature pixels of the
 current ones (beyond: δ = 0, Σ = 0), as a network's correlation window limits it;
 ``--noise PX`` adds seeded Gaussian noise of PX feature pixels per axis to every visible δ
-(Σ stays 1), as a network's imprecision;
+(Σ stays 1), as a network's imprecision, drawn anew on every update or, with
+``--persistent-noise``, once per edge and kept (a network's error at its fixed point);
+``--lag SHARE`` has δ remove only 1 − SHARE of each residual;
 ``--preset JSON`` overrides fields of the CPU preset, e.g. '{"rotation_damping": 1.0}'.
 """
 
@@ -54,10 +57,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reach", type=float, default=math.inf, help="feature pixels")
     parser.add_argument("--noise", type=float, default=0.0, help="feature pixels per axis")
+    parser.add_argument("--persistent-noise", action="store_true", help="one draw per edge")
+    parser.add_argument("--lag", type=float, default=0.0, help="share of the residual left")
     parser.add_argument("--preset", type=json.loads, default={}, help="CPU preset overrides")
     args = parser.parse_args()
     preset = replace(CPU_PRESET, **args.preset)
-    print(f"reach {args.reach} px, noise {args.noise} px, preset overrides {args.preset}\n")
+    noise = f"{args.noise} px" + (" (persistent)" if args.persistent_noise else "")
+    print(f"reach {args.reach} px, noise {noise}, lag {args.lag}, preset overrides {args.preset}\n")
     print(
         "| scene | motion | effects | path m | ATE m | ATE / path | rotation RPE / 5 frames (deg) |"
     )
@@ -76,7 +82,12 @@ def main() -> None:
             render_sequence(config, Path(tmp) / str(k))
             seq = read_tartanair(Path(tmp) / str(k))
             oracle = FlowOracle(
-                seq, preset.patches_per_frame, reach_px=args.reach, noise_px=args.noise
+                seq,
+                preset.patches_per_frame,
+                reach_px=args.reach,
+                noise_px=args.noise,
+                persistent_noise=args.persistent_noise,
+                lag=args.lag,
             )
             vo = VisualOdometry(oracle, preset)
             K = torch.tensor(seq.calibration.intrinsics)

@@ -218,6 +218,27 @@ def _long_anchored() -> Recipe:
 LONG_ANCHORED_RECIPE = _long_anchored()
 
 
+#: pose steps of the `long-*-tune` recipes: a continuation of a finished `long-anchored`
+#: run (``--init``), two runs side by side in about 10 minutes each
+TUNE_POSE_STEPS = 300
+#: weight of the consistency term in `long-consistent-tune` (the epipolar term's)
+CONSISTENCY_WEIGHT = 0.1
+
+
+def _long_tune(name: str, consistency_weight: float) -> Recipe:
+    """`long-anchored`'s pose stage for ``TUNE_POSE_STEPS`` more steps, with the consistency
+    term at ``consistency_weight`` (:func:`salientvo.train.losses.consistency_loss`)."""
+    a = LONG_ANCHORED_RECIPE.pose
+    loss = replace(a.loss, consistency_weight=consistency_weight)
+    pose = replace(a, loss=loss, optim=replace(a.optim, steps=TUNE_POSE_STEPS))
+    return replace(LONG_ANCHORED_RECIPE, name=name, pose=pose)
+
+
+#: the control: the same continuation without the consistency term
+LONG_ANCHORED_TUNE_RECIPE = _long_tune("long-anchored-tune", 0.0)
+LONG_CONSISTENT_TUNE_RECIPE = _long_tune("long-consistent-tune", CONSISTENCY_WEIGHT)
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -230,5 +251,7 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         FAST_CONTROL_RECIPE,
         FAST_ANCHORED_RECIPE,
         LONG_ANCHORED_RECIPE,
+        LONG_ANCHORED_TUNE_RECIPE,
+        LONG_CONSISTENT_TUNE_RECIPE,
     )
 }

@@ -8,8 +8,10 @@ For every sequence and trial: the estimate is Sim(3)-aligned to the ground truth
 of `salientvo eval`), and per segment of frames [a, b) the ratio of the estimated to the
 true distance travelled is taken. A consistent monocular scale gives ratios near 1 in
 every segment; printed are the median and quartiles over sequences and trials per segment.
-With ``--drop-first K`` also the mean ATE of the trials aligned and scored without their
-first K frames (what the start costs).
+Also the median over trials of each trial's median angle between the aligned estimate's
+and the truth's step from frame to frame (degrees: how well the per-frame translation's
+direction is found). With ``--drop-first K`` also the mean ATE of the trials aligned and
+scored without their first K frames (what the start costs).
 """
 
 from __future__ import annotations
@@ -34,10 +36,25 @@ def _trials(results: Path):
             yield truth.parent.name, Trajectory.load_tum(truth), estimates
 
 
-def _segment_ratios(truth: Trajectory, estimate: Trajectory, edges: list[int]) -> list[float]:
+def _aligned_positions(truth: Trajectory, estimate: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     ate = absolute_trajectory_error(truth, estimate)
     ref = truth.subset(ate.association.reference_index).positions.numpy()
     est = ate.alignment.act(estimate.subset(ate.association.estimate_index).positions).numpy()
+    return ref, est
+
+
+def _step_direction_error_deg(truth: Trajectory, estimate: Trajectory) -> float:
+    """Median angle between the aligned estimate's and the truth's frame-to-frame steps."""
+    ref, est = _aligned_positions(truth, estimate)
+    a, b = np.diff(ref, axis=0), np.diff(est, axis=0)
+    norms = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+    moving = norms > 0
+    cos = (a * b).sum(1)[moving] / norms[moving]
+    return float(np.degrees(np.median(np.arccos(np.clip(cos, -1.0, 1.0)))))
+
+
+def _segment_ratios(truth: Trajectory, estimate: Trajectory, edges: list[int]) -> list[float]:
+    ref, est = _aligned_positions(truth, estimate)
     true_steps = np.linalg.norm(np.diff(ref, axis=0), axis=1)
     est_steps = np.linalg.norm(np.diff(est, axis=0), axis=1)
     ratios = []
@@ -54,10 +71,11 @@ def main() -> None:
     parser.add_argument("--drop-first", type=int, default=0)
     args = parser.parse_args()
     edges = [int(x) for x in args.edges.split(",")]
-    rows, dropped = [], []
+    rows, dropped, directions = [], [], []
     for _name, truth, estimates in _trials(args.results):
         for estimate in estimates:
             rows.append(_segment_ratios(truth, estimate, edges))
+            directions.append(_step_direction_error_deg(truth, estimate))
             if args.drop_first:
                 k = args.drop_first
                 full = absolute_trajectory_error(truth, estimate).translation.rmse
@@ -74,6 +92,7 @@ def main() -> None:
         "median": quartiles[1].round(3).tolist(),
         "q25": quartiles[0].round(3).tolist(),
         "q75": quartiles[2].round(3).tolist(),
+        "step_direction_error_deg_median": round(float(np.median(directions)), 1),
     }
     if dropped:
         full, later = np.array(dropped).mean(axis=0)

@@ -3,14 +3,15 @@ and the two real sequences with bars, at the model's resolution.
 
     python experiments/weights_ate.py WEIGHTS [WEIGHTS ...] [--trials 1]
         [--tuning DIR] [--out out/weights_ate] [--patch-lifetime N] [--image-margin PX]
-        [--translation-damping D]
+        [--translation-damping D] [--preset cpu|paper] [--patches-per-frame M]
 
 ``shipped`` names the shipped model. Per weights: the mean ATE (Sim(3), `salientvo eval`'s
 code, the CPU preset) over ``--trials`` trials on each sequence of the tuning set
 (experiments/_common.py; rendered into ``--tuning`` unless it is there) and on
 tartanair_hospital_p000 (320×240) and kitti_odometry_06_first51 (612×184); printed: a table
-of the tuning set's geometric-mean ATE and the real sequences' ATE. ``--patch-lifetime``,
-``--image-margin`` and ``--translation-damping`` override the preset's
+of the tuning set's geometric-mean ATE and the real sequences' ATE. ``--preset`` picks the
+preset (default cpu); ``--patches-per-frame``, ``--patch-lifetime``, ``--image-margin`` and
+``--translation-damping`` override the preset's
 (docs/experiments/hidden-edges.md, docs/experiments/motion-model.md).
 """
 
@@ -50,8 +51,12 @@ def main() -> None:
     parser.add_argument("--patch-lifetime", type=int, default=None)
     parser.add_argument("--image-margin", type=float, default=None)
     parser.add_argument("--translation-damping", type=float, default=None)
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--patches-per-frame", type=int, default=None)
     args = parser.parse_args()
     graph = {
+        "preset": args.preset,
+        "patches_per_frame": args.patches_per_frame,
         "patch_lifetime": args.patch_lifetime,
         "image_margin_px": args.image_margin,
         "translation_damping": args.translation_damping,

@@ -14,6 +14,7 @@ from salientvo.train.losses import (
     PoseLossForm,
     ScaleMode,
     bilinear_soft_label,
+    consistency_loss,
     differentiable_scale,
     epipolar_loss,
     estimate_scale,
@@ -251,6 +252,17 @@ def _epipolar_case(n: int = 4, M: int = 6):
     return T, K, centres, edges, targets
 
 
+def _epipolar_case_with(T, K, centres, edges, inv_depth):
+    """The case's targets for other inverse depths of the patches."""
+    fx, fy, cx, cy = K[0]
+    c = centres[edges.patch]
+    rays = torch.stack([(c[:, 0] - cx) / fx, (c[:, 1] - cy) / fy, torch.ones(len(c))], -1)
+    X = rays / inv_depth[edges.patch, None]
+    Xj = T[edges.target].inv().compose(T[edges.source]).act(X)
+    targets = torch.stack([fx * Xj[:, 0] / Xj[:, 2] + cx, fy * Xj[:, 1] / Xj[:, 2] + cy], -1)
+    return T, K, centres, edges, targets
+
+
 def test_the_epipolar_term_is_zero_at_the_true_targets_and_grows_off_the_line() -> None:
     T, K, centres, edges, targets = _epipolar_case()
     zero = epipolar_loss(T, K, centres, edges, targets, 0.05, 16.0)
@@ -282,3 +294,58 @@ def test_the_epipolar_term_leaves_out_self_edges_and_pairs_without_baseline() ->
     assert float(epipolar_loss(still, K, centres, edges, moved, 0.05, 16.0)) == pytest.approx(
         float(base), abs=1e-12
     )
+
+
+# ------------------------------------------------------------------- consistency term
+
+
+def _consistency(T, K, centres, edges, targets, inv_depth, scale: float = 1.0):
+    """The term with the estimate = the truth with translations times ``scale``."""
+    T_est = SE3(torch.cat([T.translation * scale, T.quaternion], dim=-1))
+    weights = torch.ones_like(targets)
+    return consistency_loss(T, T_est, inv_depth, K, centres, edges, targets, weights, 8, 0.05, 16.0)
+
+
+def _true_inv_depth(n: int = 4, M: int = 6) -> torch.Tensor:
+    g = torch.Generator().manual_seed(5)
+    torch.rand(n * M, 2, generator=g, dtype=torch.float64)  # the centres' draw
+    return 1 / (2 + 3 * torch.rand(n * M, generator=g, dtype=torch.float64))
+
+
+def test_the_consistency_term_is_zero_at_true_targets_from_wrong_depths_at_any_scale() -> None:
+    T, K, centres, edges, targets = _epipolar_case()
+    true = _true_inv_depth()
+    for scale in (1.0, 0.1, 7.0):
+        # the estimate's inverse depths are in its own units: the truth's divided by scale
+        start = (true / scale) * (1 + 0.3 * torch.linspace(-1, 1, true.numel()).double())
+        value = _consistency(T, K, centres, edges, targets, start, scale)
+        assert float(value) < 1e-6, scale
+
+
+def test_the_consistency_term_sees_along_line_errors_the_epipolar_term_does_not() -> None:
+    T, K, centres, edges, targets = _epipolar_case()
+    true = _true_inv_depth()
+    # move one edge's target along its epipolar line: where the patch would be at another
+    # depth (its other targets stay at the true depth's reprojections)
+    e = int(torch.nonzero((edges.source == 0) & (edges.target == 3))[0])
+    k = int(edges.patch[e])
+    farther = true.clone()
+    farther[k] *= 0.5
+    _, _, _, _, moved_all = _epipolar_case_with(T, K, centres, edges, farther)
+    moved = targets.clone()
+    moved[e] = moved_all[e]
+    shift = float((moved[e] - targets[e]).norm())
+    assert shift > 1.0  # a real along-line displacement
+    assert float(epipolar_loss(T, K, centres, edges, moved, 0.05, 16.0)) < 1e-9
+    value = float(_consistency(T, K, centres, edges, moved, true))
+    assert value > 0.1 * shift / int((edges.source != edges.target).sum())
+
+
+def test_the_consistency_term_passes_gradient_to_the_targets_only() -> None:
+    T, K, centres, edges, targets = _epipolar_case()
+    moved = (targets + torch.tensor([0.5, -0.3], dtype=torch.float64)).requires_grad_()
+    inv_depth = _true_inv_depth().requires_grad_()
+    value = _consistency(T, K, centres, edges, moved, inv_depth)
+    value.backward()
+    assert moved.grad is not None and float(moved.grad.abs().sum()) > 0
+    assert inv_depth.grad is None

@@ -65,6 +65,7 @@ class EvalConfig:
     #: "auto", the weights' working size; "none"; or "WxH")
     frame_size: str = FrameSizeMode.NATIVE.value
     #: odometry settings replacing the preset's (None: the preset's)
+    patches_per_frame: int | None = None
     nms_radius: int | None = None
     #: patch selection at inference (None: the preset's)
     selection: PatchSelectionMode | None = None
@@ -116,6 +117,7 @@ class EvalConfig:
         overrides = {
             name: value
             for name, value in (
+                ("patches_per_frame", self.patches_per_frame),
                 ("nms_radius", self.nms_radius),
                 ("selection", self.selection),
                 ("removal_window", self.removal_window),

@@ -6,8 +6,12 @@ where the centre is occluded in the target frame, leaves it, or sits on a depth 
 finite ``reach_px`` it also sees nothing (δ = 0, Σ = 0) where the true reprojection is
 farther than that from the current one: a network's correlation window is bounded too. With
 ``noise_px`` each visible edge's δ gets seeded Gaussian noise of that standard deviation per
-axis (a network's imprecision). The odometry's geometry (graph, keyframes, motion model,
-bundle adjustment) runs unchanged on top of it, so what it measures is that geometry alone.
+axis (a network's imprecision): drawn anew on every request, or with ``persistent_noise``
+once per edge (source frame, patch, target frame) and kept for its life, as a network's
+error at its fixed point. With ``lag`` δ removes only ``1 − lag`` of the residual (a
+network that leaves a share of each correction undone). The odometry's geometry (graph,
+keyframes, motion model, bundle adjustment) runs unchanged on top of it, so what it
+measures is that geometry alone.
 It needs sequences with depth maps (the renderer's, or TartanAir's).
 """
 
@@ -61,10 +65,17 @@ class FlowOracle:
         reach_px: float = float("inf"),
         noise_px: float = 0.0,
         seed: int = 0,
+        persistent_noise: bool = False,
+        lag: float = 0.0,
     ) -> None:
+        if not 0.0 <= lag <= 1.0:
+            raise ValueError(f"lag must be in [0, 1], got {lag}")
         self.sequence = sequence
         self.reach_px = reach_px
         self.noise_px = noise_px
+        self.persistent_noise = persistent_noise
+        self.lag = lag
+        self.edge_noise: dict[tuple[int, int, int], np.ndarray] = {}
         self.rng = np.random.default_rng(seed)
         self.num_patches = num_patches
         self.T = sequence.ground_truth.T_world_cam.matrix().numpy()
@@ -84,6 +95,17 @@ class FlowOracle:
             self.inv_depth[frame_id] = 1.0 / self.sequence.depth(frame_id).astype(np.float64)
         self.centres[frame_id] = centres.numpy().astype(np.float64)
         return centres
+
+    def _noise(self, src: np.ndarray, local: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+        """(E, 2) noise of the request's edges: fresh, or each edge's own."""
+        if not self.persistent_noise:
+            return self.rng.normal(0.0, self.noise_px, (len(src), 2))
+        rows = []
+        for key in zip(src.tolist(), local.tolist(), tgt.tolist(), strict=True):
+            if key not in self.edge_noise:
+                self.edge_noise[key] = self.rng.normal(0.0, self.noise_px, 2)
+            rows.append(self.edge_noise[key])
+        return np.stack(rows) if rows else np.zeros((0, 2))
 
     def drop_frame(self, frame_id: int) -> None:
         self.inv_depth.pop(frame_id, None)
@@ -125,9 +147,9 @@ class FlowOracle:
             ok[sel] &= visible
         target = image_to_feature(torch.as_tensor(target_uv)).numpy()
         ok &= np.linalg.norm(target - centre_now, axis=1) <= self.reach_px
-        delta = target - centre_now
+        delta = (1.0 - self.lag) * (target - centre_now)
         if self.noise_px > 0:
-            delta = delta + self.rng.normal(0.0, self.noise_px, delta.shape)
+            delta = delta + self._noise(src, local, tgt)
         delta = np.where(ok[:, None], delta, 0.0)
         weight = np.repeat(ok[:, None].astype(np.float64), 2, axis=1)
         return FlowPrediction(

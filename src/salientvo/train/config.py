@@ -243,6 +243,13 @@ class PoseLossConfig:
     epipolar_min_baseline_steps: float = 0.05
     #: a target's distance counts up to this (feature pixels; beyond it, no gradient)
     epipolar_max_px: float = 16.0
+    #: weight of the consistency term (mean distance of the edges' targets to their
+    #: reprojections at the true poses with the inverse depths the targets imply, feature
+    #: pixels; pairs and cap as the epipolar term's) on every update the pose loss counts;
+    #: 0: none
+    consistency_weight: float = 0.0
+    #: Gauss-Newton steps of the consistency term's depth-only BA
+    consistency_iterations: int = 4
 
     def __post_init__(self) -> None:
         _check_choice(self, "form", PoseLossForm)
@@ -250,6 +257,8 @@ class PoseLossConfig:
             raise ValueError("epipolar_weight and epipolar_min_baseline_steps must be >= 0")
         if self.epipolar_max_px <= 0:
             raise ValueError("epipolar_max_px must be positive")
+        if self.consistency_weight < 0 or self.consistency_iterations < 1:
+            raise ValueError("need consistency_weight >= 0 and consistency_iterations >= 1")
 
 
 class Encoder(StrEnum):

@@ -23,6 +23,12 @@
   (reprojection + δ) to the epipolar line of its source pixel under the true relative pose.
   It needs the poses and the intrinsics only, no depth or flow, and anchors every edge's δ,
   which the pose loss constrains only through the clip's 6(n − 1) pose directions.
+* Consistency term (not in the paper; pose-only): the distance of each edge's target to
+  its patch's reprojection at the true poses with the inverse depth that the patch's
+  targets themselves imply (a confidence-weighted, depth-only BA at the true poses). Beyond
+  the epipolar term's across-line error it sees the along-line errors of a patch's edges
+  that no single depth explains; the depth comes from the network's own targets, never
+  from a depth label.
 """
 
 from __future__ import annotations
@@ -40,7 +46,8 @@ from salientvo.geometry.align import (
 )
 from salientvo.geometry.epipolar import fundamental_matrix, sampson_distance
 from salientvo.geometry.lie import SE3
-from salientvo.geometry.reprojection import Edges
+from salientvo.geometry.reprojection import Edges, reproject
+from salientvo.optim.ba import BAConfig, bundle_adjust
 
 #: confidence weights are clamped to this before the log of the flow loss (sigmoid
 #: outputs underflow to 0 in float32)
@@ -274,4 +281,55 @@ def epipolar_loss(
     K = intrinsics.to(torch.float64)
     F = fundamental_matrix(T_ji, K[i], K[j]).to(targets.dtype)
     distance = sampson_distance(F, centres[edges.patch].to(targets.dtype), targets)
+    return masked_mean(distance.clamp(max=max_distance_px), usable)
+
+
+# ------------------------------------------------------------------- consistency term
+
+
+def consistency_loss(
+    T_true: SE3,
+    T_est: SE3,
+    inv_depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    centres: torch.Tensor,
+    edges: Edges,
+    targets: torch.Tensor,
+    weights: torch.Tensor,
+    iterations: int,
+    min_baseline_steps: float,
+    max_distance_px: float,
+) -> torch.Tensor:
+    """Mean distance (feature pixels) of the edges' targets (E, 2) to their patches'
+    reprojections at the true poses of the (n,) frames, each patch at the inverse depth
+    its targets imply there: ``iterations`` Gauss-Newton steps of a depth-only BA at the
+    true poses, from the estimate's inverse depths (n·M,), weighted by the confidence
+    ``weights`` (E, 2), all detached (the gradient reaches the targets only). The true
+    translations are first brought to the estimate's units (ratio of the mean steps),
+    where its inverse depths live. Edges within a frame and pairs closer than
+    ``min_baseline_steps`` mean steps are left out; a distance counts up to
+    ``max_distance_px``."""
+    true_step, est_step = float(mean_step(T_true)), float(mean_step(T_est))
+    if true_step <= MIN_STEP_LENGTH or est_step <= MIN_STEP_LENGTH:
+        return targets.sum() * 0.0
+    T = SE3(T_true.data.detach().to(torch.float64))
+    T = SE3(torch.cat([T.translation * (est_step / true_step), T.quaternion], dim=-1))
+    K = intrinsics.detach().to(torch.float64)
+    uv = centres.detach().to(torch.float64)
+    solved = bundle_adjust(
+        T,
+        inv_depth.detach().to(torch.float64),
+        uv,
+        K,
+        edges,
+        targets.detach().to(torch.float64),
+        weights.detach().to(torch.float64),
+        free_poses=torch.zeros(T.shape[0], dtype=torch.bool, device=T.data.device),
+        config=BAConfig(iterations=iterations),
+    )
+    i, j = edges.source, edges.target
+    seen = reproject(T, K, uv[edges.patch][:, None], solved.inv_depth[edges.patch], i, j)
+    baseline = T[j].inv().compose(T[i]).translation.norm(dim=-1)
+    usable = (i != j) & seen.valid[:, 0] & (baseline > min_baseline_steps * est_step)
+    distance = _safe_norm(targets - seen.coords[:, 0].to(targets.dtype))
     return masked_mean(distance.clamp(max=max_distance_px), usable)

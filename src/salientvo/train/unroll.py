@@ -44,6 +44,7 @@ from salientvo.train.config import Encoder, PerturbedStart, PoseStageConfig
 from salientvo.train.losses import (
     MIN_STEP_LENGTH,
     ScaleMode,
+    consistency_loss,
     epipolar_loss,
     mean_step,
     pose_loss,
@@ -76,6 +77,8 @@ class UnrollLoss:
     edges: int
     #: mean epipolar distance of the targets over the counted updates (NaN: not computed)
     epipolar_px: float = math.nan
+    #: mean consistency distance of the targets over the counted updates (NaN: not computed)
+    consistency_px: float = math.nan
 
     def log(self) -> dict[str, float]:
         metrics = {
@@ -87,6 +90,8 @@ class UnrollLoss:
         }
         if not math.isnan(self.epipolar_px):
             metrics["epipolar_px"] = self.epipolar_px
+        if not math.isnan(self.consistency_px):
+            metrics["consistency_px"] = self.consistency_px
         return metrics
 
 
@@ -295,7 +300,7 @@ def pose_unroll_loss(
     inv_depth = random_inv_depth(N * M, generator).to(device)
     start = UnrollStart(T_world_cam=clip_start.poses, inv_depth=inv_depth)
     terms = config.loss
-    losses, epipolar = [], []
+    losses, epipolar, consistency = [], [], []
     last = None
     steps = ClipUnroll(predictor, centres, K, start, config, image_size).steps()
     for step in range(config.updates):
@@ -327,6 +332,23 @@ def pose_unroll_loss(
             )
             epipolar.append(float(distance.detach()))
             loss = loss + terms.epipolar_weight * distance
+        if terms.consistency_weight > 0:
+            state = result.state
+            distance = consistency_loss(
+                T_true[:n],
+                result.T_world_cam,
+                result.inv_depth,
+                state.intrinsics,
+                state.centres,
+                state.edges,
+                result.targets,
+                result.prediction.weight,
+                terms.consistency_iterations,
+                terms.epipolar_min_baseline_steps,
+                terms.epipolar_max_px,
+            )
+            consistency.append(float(distance.detach()))
+            loss = loss + terms.consistency_weight * distance
         losses.append(loss)
     if last is None:
         raise ValueError("loss_from_update must be below the number of updates")
@@ -337,4 +359,5 @@ def pose_unroll_loss(
         scale=last.scale,
         edges=int(result.coords.shape[0]),
         epipolar_px=sum(epipolar) / len(epipolar) if epipolar else math.nan,
+        consistency_px=sum(consistency) / len(consistency) if consistency else math.nan,
     )
