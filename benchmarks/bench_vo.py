@@ -1,18 +1,23 @@
 """Speed of the online odometry: frames per second and time per stage, per preset.
 
     python benchmarks/bench_vo.py [--frames 200] [--long 0] [--device cpu] [--precision float32]
-                                  [--sizes 320x240,640x480] [--presets cpu,paper] [--twice]
+                                  [--sizes 320x240,640x480] [--presets cpu,paper,dpvo] [--twice]
+                                  [--weights PRESET=FILE ...]
 
 For each (preset, resolution), a seeded synthetic sequence (room, walking) is rendered
 once and tracked. Networks: the CPU preset runs the shipped model (its default); the
-paper preset has no trained weights yet and runs its architecture at a seeded random
-initialisation (the work per frame hardly depends on the weights: keyframe removal, which
+paper and dpvo presets have no shipped weights and run their architectures (the paper
+network; for dpvo with DPVO's conventions, as a converted DPVO checkpoint has them) at a
+seeded random initialisation, unless ``--weights dpvo=converted.safetensors`` gives a file
+(the work per frame hardly depends on the weights: keyframe removal, which
 follows the estimated motion, changes how many frames stay in the graph). Static-start
 skipping is off, so every frame costs a full update. Reported: frames per second over all
 frames (the initialisation's updates included), milliseconds per frame for each stage, the
-mean number of active edges, and the process's peak resident memory. ``--twice`` tracks
-each sequence a second time and says whether the two trajectories are bit-identical (the
-determinism check for a CUDA device, where the CLI runs under deterministic algorithms).
+mean number of active edges, the process's CPU time per frame (all its threads; less
+disturbed than the wall clock by other jobs on the machine) and its peak resident memory.
+``--twice`` tracks each sequence a second time and says whether the two trajectories are
+bit-identical (the determinism check for a CUDA device, where the CLI runs under
+deterministic algorithms).
 ``--long N`` additionally tracks an N-frame sequence with the CPU preset at 320×240 and
 prints the resident memory every N/10 frames (it must stay flat).
 
@@ -52,6 +57,8 @@ from salientvo.nn.precision import Precision
 from salientvo.vo.config import PRESETS
 from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
 
+#: the presets whose default network is the paper-size one (``--paper-frames``)
+PAPER_SIZE_PRESETS = ("paper", "dpvo")
 STAGES = (
     "features and patches",
     "reprojection",
@@ -89,15 +96,17 @@ def track_images(
     precision: Precision = Precision.FLOAT32,
     device: str = "cpu",
     static_flow: float | None = 0.0,
+    weights: Path | None = None,
 ) -> TrackTiming:
-    """Track ``images`` (3, H, W) with the preset's default network; ``static_flow`` None
-    keeps the preset's static-start probe (0: off, every frame a full update)."""
+    """Track ``images`` (3, H, W) with ``weights`` (None: the preset's default network);
+    ``static_flow`` None keeps the preset's static-start probe (0: off, every frame a full
+    update)."""
     config = replace(PRESETS[preset], seed=0)
     if static_flow is not None:
         config = replace(config, static_flow=static_flow)
     setup = build_odometry(
         config,
-        None,
+        weights,
         device=device,
         network_if_random=PRESET_NETWORKS[preset],
         precision=precision,
@@ -136,6 +145,7 @@ def track(
     report_memory_every: int = 0,
     precision: Precision = Precision.FLOAT32,
     device: str = "cpu",
+    weights: Path | None = None,
 ) -> TrackTiming:
     """A rendered sequence, looped to ``frames`` frames, at 10 frames/s."""
     seq = read_tartanair(folder)
@@ -146,7 +156,9 @@ def track(
     ]
     looped = [images[i % len(images)] for i in range(frames)]
     stamps = [float(i) / 10.0 for i in range(frames)]
-    return track_images(looped, stamps, K, preset, report_memory_every, precision, device)
+    return track_images(
+        looped, stamps, K, preset, report_memory_every, precision, device, weights=weights
+    )
 
 
 def _real_frames(
@@ -198,6 +210,36 @@ def _size(text: str) -> tuple[int, int]:
     return int(width), int(height)
 
 
+def _preset_weights(pairs: list[str]) -> dict[str, Path]:
+    """``PRESET=FILE`` arguments → {preset: weights file}."""
+    weights = {}
+    for pair in pairs:
+        preset, sep, path = pair.partition("=")
+        if not sep or preset not in PRESETS:
+            raise SystemExit(
+                f"--weights {pair!r}: expected PRESET=FILE, PRESET in {sorted(PRESETS)}"
+            )
+        weights[preset] = Path(path)
+    return weights
+
+
+def _network_line(preset: str, weights: Path | None) -> str:
+    """Which network a preset runs, in words."""
+    if weights is not None:
+        config = load_weights(weights).config
+        return (
+            f"{preset}: {weights} ({config.context_dim}-wide update, {config.feature_dim} features)"
+        )
+    shipped = shipped_weights(PRESET_NETWORKS[preset])
+    if shipped is not None:
+        return f"{preset}: shipped model {shipped.name}"
+    config = PRESET_NETWORKS[preset]
+    return (
+        f"{preset}: random init ({config.context_dim}-wide update, {config.feature_dim} "
+        f"features, grid offset {config.grid_offset:g}, {config.corr_level_coords} 1/16 lookup)"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -207,9 +249,19 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--precision", choices=[p.value for p in Precision], default="float32")
     parser.add_argument("--sizes", default="320x240,640x480")
-    parser.add_argument("--presets", default="cpu,paper")
+    parser.add_argument("--presets", default="cpu,paper", help="any of " + ",".join(PRESETS))
     parser.add_argument(
-        "--paper-frames", type=int, default=None, help="frames for the paper preset (default all)"
+        "--paper-frames",
+        type=int,
+        default=None,
+        help="frames for the presets of the paper-size network, paper and dpvo (default all)",
+    )
+    parser.add_argument(
+        "--weights",
+        action="append",
+        default=[],
+        metavar="PRESET=FILE",
+        help="a weights file for a preset (e.g. dpvo=converted.safetensors); repeatable",
     )
     parser.add_argument("--twice", action="store_true", help="check two runs are bit-identical")
     parser.add_argument(
@@ -219,6 +271,7 @@ def main() -> None:
     tune_allocator()
     deterministic_cuda(args.device)
     precision = Precision(args.precision)
+    weights = _preset_weights(args.weights)
     device_name = (
         torch.cuda.get_device_name(args.device)
         if args.device.startswith("cuda")
@@ -228,7 +281,14 @@ def main() -> None:
     if args.real:
         real_table(precision, args.device)
         return
-    header = "| preset | size | frames/s | " + " | ".join(f"{s} ms" for s in STAGES) + " | edges |"
+    presets = args.presets.split(",")
+    for preset in presets:
+        print(_network_line(preset, weights.get(preset)))
+    header = (
+        "| preset | size | frames/s | CPU ms / frame | "
+        + " | ".join(f"{s} ms" for s in STAGES)
+        + " | edges |"
+    )
     if args.twice:
         header += " two runs identical |"
     print(header + "\n|" + "---|" * (header.count("|") - 1))
@@ -238,18 +298,24 @@ def main() -> None:
             render_sequence(
                 SynthConfig(frames=args.frames, seed=1, width=size[0], height=size[1]), folder
             )
-            for preset in args.presets.split(","):
+            for preset in presets:
                 frames = args.frames
-                if preset == "paper" and args.paper_frames is not None:
+                if preset in PAPER_SIZE_PRESETS and args.paper_frames is not None:
                     frames = args.paper_frames
-                timing = track(folder, preset, frames, precision=precision, device=args.device)
+                w = weights.get(preset)
+                timing = track(
+                    folder, preset, frames, precision=precision, device=args.device, weights=w
+                )
                 cells = " | ".join(f"{timing.stage_ms[s]:.1f}" for s in STAGES)
+                cpu_ms = float(timing.frame_cpu_ms.mean())
                 row = (
                     f"| {preset} | {size[0]}x{size[1]} | {timing.frames_per_second:.2f} | "
-                    f"{cells} | {timing.mean_edges:.0f} |"
+                    f"{cpu_ms:.0f} | {cells} | {timing.mean_edges:.0f} |"
                 )
                 if args.twice:
-                    again = track(folder, preset, frames, precision=precision, device=args.device)
+                    again = track(
+                        folder, preset, frames, precision=precision, device=args.device, weights=w
+                    )
                     same = torch.equal(timing.T_world_cam, again.T_world_cam)
                     row += f" {'yes' if same else 'NO'} |"
                 print(row, flush=True)

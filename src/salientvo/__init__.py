@@ -4,7 +4,7 @@ The names most users need are importable from here (loaded on first use, so that
 ``import salientvo`` stays light):
 
 * the odometry: :class:`VisualOdometry`, :func:`build_odometry`, :class:`VOConfig`,
-  ``CPU_PRESET``, ``PAPER_PRESET``, ``PRESETS``;
+  ``CPU_PRESET``, ``PAPER_PRESET``, ``DPVO_PRESET``, ``PRESETS``;
 * its results: :class:`Trajectory`, :class:`SE3`, :class:`Sim3`;
 * the optimiser: :func:`bundle_adjust`, :class:`BAConfig`;
 * the network: :class:`SalientVONet`, :func:`load_weights`.
@@ -29,6 +29,7 @@ _EXPORTS = {
     "VOConfig": "salientvo.vo.config",
     "CPU_PRESET": "salientvo.vo.config",
     "PAPER_PRESET": "salientvo.vo.config",
+    "DPVO_PRESET": "salientvo.vo.config",
     "PRESETS": "salientvo.vo.config",
     "Trajectory": "salientvo.geometry.trajectory",
     "SE3": "salientvo.geometry.lie",

@@ -6,7 +6,7 @@ import sys
 from collections.abc import Sequence
 
 from salientvo import __version__
-from salientvo.cli import demo, evaluate, run, score, selfcheck, synth, train
+from salientvo.cli import convert, demo, evaluate, run, score, selfcheck, synth, train
 from salientvo.cli.runtime import EXIT_INPUT, EXIT_INTERRUPTED, CommandParser, tune_allocator
 
 
@@ -24,6 +24,7 @@ def build_parser() -> CommandParser:
     score.add_parser(subparsers)
     evaluate.add_parser(subparsers)
     train.add_parser(subparsers)
+    convert.add_parser(subparsers)
     return parser
 
 

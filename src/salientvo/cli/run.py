@@ -96,7 +96,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--random-patches",
         action="store_true",
-        help="DPVO's random patches instead of salient ones",
+        help="DPVO's random patches instead of salient ones (the dpvo preset's choice)",
     )
     p.add_argument(
         "--resize",
@@ -300,10 +300,11 @@ def main(args: argparse.Namespace) -> int:
     except ViewerUnavailableError as exc:
         return _error(str(exc))
     deterministic_cuda(args.device)
+    preset = PRESETS[args.preset]
     config = replace(
-        PRESETS[args.preset],
+        preset,
         seed=args.seed,
-        selection=PatchSelectionMode.RANDOM if args.random_patches else PatchSelectionMode.SALIENT,
+        selection=PatchSelectionMode.RANDOM if args.random_patches else preset.selection,
     )
     writer = TUMWriter(args.out)
 

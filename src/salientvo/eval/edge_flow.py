@@ -27,7 +27,7 @@ from salientvo.geometry.align import AlignmentError
 from salientvo.geometry.metrics import absolute_trajectory_error
 from salientvo.vo.config import VOConfig
 from salientvo.vo.odometry import VisualOdometry
-from salientvo.vo.predictor import FlowPrediction, FlowPredictor, FlowRequest
+from salientvo.vo.predictor import FlowPrediction, FlowPredictor, FlowRequest, feature_grid_of
 
 #: residual bins (feature pixels): an edge is in bin k when RESIDUAL_BINS_PX[k] <= r < [k+1]
 RESIDUAL_BINS_PX = (0.0, 1.0, 2.0, 4.0, 8.0, math.inf)
@@ -67,6 +67,7 @@ class EdgeAudit:
         self.sequence = sequence
         self.hidden_dim = inner.hidden_dim
         self.patch_radius = inner.patch_radius
+        self.feature_grid = feature_grid_of(inner)
         self.centres: dict[int, torch.Tensor] = {}
         self.ages: dict[tuple[int, int, int], int] = {}
         self.truths: dict[tuple[int, int], TrueReprojection] = {}
@@ -103,7 +104,9 @@ class EdgeAudit:
         """Frame a's patches in frame b (fixed for the run: true poses, rendered depth)."""
         if (a, b) not in self.truths:
             r = self.patch_radius
-            self.truths[a, b] = true_reprojection(self.sequence, a, b, self.centres[a], r)
+            self.truths[a, b] = true_reprojection(
+                self.sequence, a, b, self.centres[a], r, self.feature_grid
+            )
         return self.truths[a, b]
 
     def _truth(

@@ -25,8 +25,8 @@ import torch
 from salientvo.data.sequence import ImageSequence
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.reprojection import Edges, reproject_patches
-from salientvo.nn.grid import FEATURE_STRIDE, feature_intrinsics, feature_to_image
-from salientvo.vo.predictor import FlowPredictor, FlowRequest
+from salientvo.nn.grid import FEATURE_STRIDE, FeatureGrid
+from salientvo.vo.predictor import FlowPredictor, FlowRequest, feature_grid_of
 
 #: a patch whose rendered depth in frame b differs from its reprojected depth by more than
 #: this fraction is occluded there (or on a depth edge) and is left out
@@ -88,16 +88,22 @@ def _depth_at(depth: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 
 def true_reprojection(
-    sequence: ImageSequence, a: int, b: int, centres: torch.Tensor, radius: int
+    sequence: ImageSequence,
+    a: int,
+    b: int,
+    centres: torch.Tensor,
+    radius: int,
+    grid: FeatureGrid | None = None,
 ) -> TrueReprojection:
-    """Frame a's patches with centres (M, 2) (feature pixels) in frame b, from the rendered
-    depth and the true poses; ``visible``: in front of b, inside its feature map and not
-    occluded there."""
+    """Frame a's patches with centres (M, 2) (feature pixels of ``grid``, default
+    salientvo's) in frame b, from the rendered depth and the true poses; ``visible``: in
+    front of b, inside its feature map and not occluded there."""
+    grid = grid or FeatureGrid()
     if sequence.ground_truth is None:
         raise ValueError(f"sequence {sequence.name} has no ground-truth poses")
-    K = feature_intrinsics(torch.tensor(sequence.calibration.intrinsics, dtype=torch.float64))
+    K = grid.intrinsics(torch.tensor(sequence.calibration.intrinsics, dtype=torch.float64))
     centres = centres.to(torch.float64)
-    centre_uv = feature_to_image(centres).numpy()
+    centre_uv = grid.feature_to_image(centres).numpy()
     depth_map_a = sequence.depth(a)  # rendered at the image's size
     depth_a = _depth_at(depth_map_a, centre_uv)
     ok = np.isfinite(depth_a) & (depth_a > 0)
@@ -118,7 +124,7 @@ def true_reprojection(
     # The depth the patch centre has in frame b (z_b / z_a · z_a), against what frame b's
     # depth map shows there.
     z_b = proj.depth_ratio[:, radius * P + radius] / inv_depth
-    seen = torch.as_tensor(_depth_at(sequence.depth(b), feature_to_image(centre).numpy()))
+    seen = torch.as_tensor(_depth_at(sequence.depth(b), grid.feature_to_image(centre).numpy()))
     unoccluded = (seen - z_b).abs() < OCCLUSION_TOLERANCE * z_b
     visible = torch.as_tensor(ok) & proj.valid.all(1) & inside & unoccluded
     return TrueReprojection(coords=coords.to(torch.float32), visible=visible)
@@ -149,7 +155,9 @@ def flow_correction(
             frame_id += 2
             centres = predictor.add_frame(ids[0], _tensor_image(sequence, int(a)), generator)
             predictor.add_frame(ids[1], _tensor_image(sequence, b), generator)
-            truth = true_reprojection(sequence, int(a), b, centres, predictor.patch_radius)
+            truth = true_reprojection(
+                sequence, int(a), b, centres, predictor.patch_radius, feature_grid_of(predictor)
+            )
             for k, offset in enumerate(config.offsets_px):
                 _correct(predictor, ids, centres, truth, offset, generator, errors[k])
             for i in ids:

@@ -3,7 +3,26 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, replace
+from enum import StrEnum
+
+from salientvo.nn.grid import DPVO_GRID_OFFSET, IMAGE_TO_FEATURE_OFFSET, FeatureGrid
+
+
+class CorrLevelCoords(StrEnum):
+    """Where a reprojection x (1/4-grid pixels) is looked up on a level pooled by s."""
+
+    #: at (x − (s − 1)/2) / s: a pooled pixel sits at the centre of the pixels it averages
+    CENTRED = "centred"
+    #: at x / s (DPVO's lookup)
+    SCALED = "scaled"
+
+
+#: the fields added after the first weights files were written: a file without one has
+#: the default (the behaviour before the field existed), and the weights metadata holds
+#: them only where they differ from it, so that files written without them stay the same
+OPTIONAL_SINCE_FIRST_RELEASE = ("input_range", "grid_offset", "corr_level_coords")
 
 
 @dataclass(frozen=True)
@@ -21,6 +40,14 @@ class NetworkConfig:
     #: pyramid levels of the correlation, as pooling factors of the 1/4-resolution map
     #: (1 and 4: 1/4 and 1/16 of the image)
     corr_levels: tuple[int, ...] = (1, 4)
+    #: (low, high): pixel values 0 … 255 reach the encoders scaled linearly onto this
+    #: range (salientvo: -1 … 1; DPVO: 2·I/255 − 0.5, i.e. -0.5 … 1.5)
+    input_range: tuple[float, float] = (-1.0, 1.0)
+    #: feature pixel x is centred on image pixel 4x + grid_offset (salientvo: 1.5; DPVO: 0,
+    #: feature intrinsics K/4); see salientvo.nn.grid
+    grid_offset: float = IMAGE_TO_FEATURE_OFFSET
+    #: the lookup of the pooled correlation levels (see :class:`CorrLevelCoords`)
+    corr_level_coords: CorrLevelCoords = CorrLevelCoords.CENTRED
 
     def __post_init__(self) -> None:
         for name in ("feature_dim", "context_dim", "encoder_width"):
@@ -28,6 +55,17 @@ class NetworkConfig:
                 raise ValueError(f"{name} must be positive")
         if self.patch_radius < 0 or self.corr_radius < 0 or not self.corr_levels:
             raise ValueError("patch_radius and corr_radius must be >= 0 and corr_levels non-empty")
+        # The choices also come as plain values (the JSON of a weights file).
+        object.__setattr__(self, "corr_levels", tuple(self.corr_levels))
+        object.__setattr__(self, "input_range", tuple(float(v) for v in self.input_range))
+        object.__setattr__(self, "corr_level_coords", CorrLevelCoords(self.corr_level_coords))
+        if len(self.input_range) != 2:
+            raise ValueError(f"input_range must be (low, high), got {self.input_range}")
+        low, high = self.input_range
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ValueError(f"input_range must be finite with low < high, got {self.input_range}")
+        if not math.isfinite(self.grid_offset):
+            raise ValueError("grid_offset must be finite")
 
     @property
     def patch_size(self) -> int:
@@ -39,13 +77,24 @@ class NetworkConfig:
         window = (2 * self.corr_radius + 1) ** 2
         return len(self.corr_levels) * self.patch_size**2 * window
 
+    @property
+    def feature_grid(self) -> FeatureGrid:
+        """Where this network's feature pixels sit on the image."""
+        return FeatureGrid(self.grid_offset)
+
     def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
+        data = asdict(self)
+        data["corr_level_coords"] = str(self.corr_level_coords)
+        for name in OPTIONAL_SINCE_FIRST_RELEASE:
+            if getattr(self, name) == getattr(NetworkConfig, name):
+                del data[name]
+        return json.dumps(data, sort_keys=True)
 
     @staticmethod
     def from_json(text: str) -> NetworkConfig:
         data = json.loads(text)
-        data["corr_levels"] = tuple(data["corr_levels"])
+        if not isinstance(data, dict):
+            raise ValueError("the architecture must be a JSON object")
         return NetworkConfig(**data)
 
 
@@ -53,3 +102,12 @@ class NetworkConfig:
 PAPER_NETWORK = NetworkConfig()
 #: a narrower network for real-time use on a CPU (features, context and encoders)
 CPU_NETWORK = replace(PAPER_NETWORK, feature_dim=64, context_dim=128, encoder_width=16)
+#: the paper network with DPVO's conventions, which cannot be folded into its weights:
+#: DPVO's input range, its feature grid (K/4) and its lookup of the 1/16 correlation level
+#: (the architecture of weights converted from DPVO: salientvo.nn.dpvo_checkpoint)
+DPVO_NETWORK = replace(
+    PAPER_NETWORK,
+    input_range=(-0.5, 1.5),
+    grid_offset=DPVO_GRID_OFFSET,
+    corr_level_coords=CorrLevelCoords.SCALED,
+)

@@ -18,6 +18,8 @@ import math
 import torch
 import torch.nn.functional as F
 
+from salientvo.nn.config import CorrLevelCoords
+
 #: edges processed at once (bounds the memory of the gathered features)
 EDGE_CHUNK = 2048
 
@@ -180,6 +182,17 @@ def _pixelwise_correlation(
     return _bilinear_window(dots, coords - base, radius)
 
 
+def level_coordinates(xy: torch.Tensor, factor: int, rule: CorrLevelCoords) -> torch.Tensor:
+    """Level-0 (1/4-grid) coordinates → coordinates on the level pooled by ``factor``.
+
+    ``CENTRED``: level-s pixel i averages level-0 pixels s·i … s·i + s - 1, whose centre is
+    s·i + (s-1)/2, so x maps to (x - (s-1)/2) / s. ``SCALED``: x / s (DPVO's lookup).
+    """
+    if rule == CorrLevelCoords.SCALED:
+        return xy / factor
+    return (xy - (factor - 1) / 2.0) / factor
+
+
 def correlate(
     pyramid: list[torch.Tensor],
     levels: tuple[int, ...],
@@ -188,8 +201,10 @@ def correlate(
     target: torch.Tensor,
     coords: torch.Tensor,
     radius: int,
+    level_coords: CorrLevelCoords = CorrLevelCoords.CENTRED,
 ) -> torch.Tensor:
-    """Correlation features (E, L · P² · (2r+1)²) of E edges.
+    """Correlation features (E, L · P² · (2r+1)²) of E edges, ordered (level, patch row,
+    patch column, window row = y offset, window column = x offset), the last fastest.
 
     Args:
         pyramid: per level (N, H_l + 2, W_l + 2, C) matching features of all frames, with
@@ -197,6 +212,8 @@ def correlate(
         patch_feats: (M, C, P, P) features of the patches.
         patch, target: (E,) the patch and the target frame of each edge.
         coords: (E, P, P, 2) reprojected patch pixels in level-0 (1/4 resolution) pixels.
+        level_coords: how those become coordinates on a pooled level
+            (:func:`level_coordinates`).
     """
     E = patch.shape[0]
     M, C, P, _ = patch_feats.shape
@@ -208,8 +225,7 @@ def correlate(
         xy = coords[sl].reshape(-1, P * P, 2)
         per_level = []
         for fmap, s in zip(pyramid, levels, strict=True):
-            # Level-s pixel i covers level-0 pixels s·i … s·i + s - 1 (centre s·i + (s-1)/2).
-            xy_s = (xy - (s - 1) / 2.0) / s
+            xy_s = level_coordinates(xy, s, level_coords)
             per_level.append(_level_correlation(fmap, feats, target[sl], xy_s, radius))
         out.append(torch.stack(per_level, dim=1).reshape(sl.stop - sl.start, -1))
     if not out:

@@ -1,10 +1,11 @@
 """Residual CNN encoders at 1/4 resolution (after DPVO's ``BasicEncoder4``).
 
-Input normalisation: RGB images as uint8 (or float in [0, 255]) become ``x / 127.5 - 1``
-in [-1, 1]. Two stages of two residual blocks each: width ``w`` at stride 2 and ``2w`` at
-stride 4, then a 1×1 projection to the output channels. The matching encoder uses
-instance normalisation (features comparable across illumination changes), the context
-encoder none.
+Input normalisation: RGB images as uint8 (or float in [0, 255]) are scaled linearly onto
+the network's ``input_range``: by default ``x / 127.5 - 1`` in [-1, 1] (DPVO's weights:
+``x / 127.5 - 0.5`` in [-0.5, 1.5]). Two stages of two residual blocks each: width ``w``
+at stride 2 and ``2w`` at stride 4, then a 1×1 projection to the output channels. The
+matching encoder uses instance normalisation (features comparable across illumination
+changes), the context encoder none.
 """
 
 from __future__ import annotations
@@ -14,10 +15,17 @@ from torch import nn
 
 from salientvo.nn.config import NetworkConfig
 
+#: the default ``NetworkConfig.input_range``
+DEFAULT_INPUT_RANGE = (-1.0, 1.0)
 
-def normalise_images(images: torch.Tensor) -> torch.Tensor:
-    """(..., 3, H, W) uint8 or float in [0, 255] → float in [-1, 1]."""
-    return images.to(torch.float32) / 127.5 - 1.0
+
+def normalise_images(
+    images: torch.Tensor, input_range: tuple[float, float] = DEFAULT_INPUT_RANGE
+) -> torch.Tensor:
+    """(..., 3, H, W) uint8 or float in [0, 255] → float32 in ``input_range`` (low, high)."""
+    low, high = input_range
+    scale, shift = 255.0 / (high - low), -low  # the default range: x / 127.5 - 1.0
+    return images.to(torch.float32) / scale - shift
 
 
 def _norm(kind: str, channels: int) -> nn.Module:
@@ -49,7 +57,7 @@ class ResidualBlock(nn.Module):
 
 
 class Encoder(nn.Module):
-    """Images (B, 3, H, W) in [-1, 1] → features (B, out_channels, H/4, W/4)."""
+    """Normalised images (B, 3, H, W) → features (B, out_channels, H/4, W/4)."""
 
     def __init__(self, out_channels: int, width: int, norm: str) -> None:
         super().__init__()

@@ -51,12 +51,13 @@ class SalientVONet(nn.Module):
     def encode(
         self, images: torch.Tensor, matching_grad: bool = True, context_grad: bool = True
     ) -> EncodedFrames:
-        """Images (N, 3, H, W), uint8 or float in [0, 255], H and W multiples of the stride;
-        an encoder whose ``*_grad`` is False runs without gradient (a frozen encoder)."""
+        """Images (N, 3, H, W), RGB, uint8 or float in [0, 255], H and W multiples of the
+        stride (normalised to the architecture's ``input_range``); an encoder whose
+        ``*_grad`` is False runs without gradient (a frozen encoder)."""
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images must have shape (N, 3, H, W), got {tuple(images.shape)}")
         check_image_size(images.shape[2], images.shape[3])
-        x = normalise_images(images)
+        x = normalise_images(images, self.config.input_range)
         with torch.set_grad_enabled(matching_grad and torch.is_grad_enabled()):
             matching = self.fnet(x)
         with torch.set_grad_enabled(context_grad and torch.is_grad_enabled()):

@@ -36,7 +36,6 @@ import torch
 
 from salientvo.geometry.lie import SE3
 from salientvo.nn.correlation import feature_pyramid, patch_features
-from salientvo.nn.grid import feature_intrinsics
 from salientvo.nn.network import EncodedFrames, SalientVONet
 from salientvo.nn.salient import PatchSelection, SalientConfig, select_mixed
 from salientvo.train.clips import TrainingClip
@@ -292,7 +291,7 @@ def pose_unroll_loss(
     ).coords
     M = centres.shape[1]
     predictor = ClipPredictor(model, encoded, centres, config.head_grad_clip)
-    K = feature_intrinsics(clip.intrinsics.to(device))
+    K = net.feature_grid.intrinsics(clip.intrinsics.to(device))  # the network's grid
     image_size = (encoded.matching.shape[2], encoded.matching.shape[3])
     T_true = SE3(clip.T_world_cam.data.to(device))
     clip_start = clip_start_poses(T_true, float(K[0]), config, generator)

@@ -7,7 +7,14 @@ odometry (``vo.odometry``) composes them with its policies: ``vo.motion`` (pose 
 ``vo.anchors`` (poses of frames outside the graph).
 """
 
-from salientvo.vo.config import CPU_PRESET, PAPER_PRESET, PRESETS, PatchSelectionMode, VOConfig
+from salientvo.vo.config import (
+    CPU_PRESET,
+    DPVO_PRESET,
+    PAPER_PRESET,
+    PRESETS,
+    PatchSelectionMode,
+    VOConfig,
+)
 from salientvo.vo.factory import build_odometry
 from salientvo.vo.graph import PatchGraph
 from salientvo.vo.odometry import FrameResult, TrackingStatus, VisualOdometry
@@ -15,6 +22,7 @@ from salientvo.vo.step import StepResult, update_step
 
 __all__ = [
     "CPU_PRESET",
+    "DPVO_PRESET",
     "PAPER_PRESET",
     "PRESETS",
     "FrameResult",

@@ -100,4 +100,23 @@ CPU_PRESET = replace(
     translation_damping=0.9,
     rotation_damping=0.5,
 )
-PRESETS = {"paper": PAPER_PRESET, "cpu": CPU_PRESET}
+#: DPVO's settings (its config/default.yaml, what its demo and evaluation scripts load) on
+#: this graph, for weights converted from DPVO (``salientvo convert --from dpvo``): 96
+#: random patches, removal window 22, optimisation window 10, patch lifetime 13, keyframe
+#: threshold 15 and the 0.5 motion damping (the paper preset's values where equal). DPVO
+#: removes the frame 3 behind the newest (its KEYFRAME_INDEX 4 counts from the frame count,
+#: ours from the newest frame): keyframe_index 3 removes the same frame. What still differs
+#: from DPVO: docs/dpvo.md
+DPVO_PRESET = replace(
+    PAPER_PRESET,
+    patches_per_frame=96,
+    removal_window=22,
+    optimization_window=10,
+    patch_lifetime=13,
+    keyframe_index=3,
+    keyframe_threshold=15.0,
+    translation_damping=0.5,
+    rotation_damping=0.5,
+    selection=PatchSelectionMode.RANDOM,
+)
+PRESETS = {"paper": PAPER_PRESET, "cpu": CPU_PRESET, "dpvo": DPVO_PRESET}

@@ -10,7 +10,7 @@ import torch
 
 from salientvo.geometry.lie import SE3
 from salientvo.models import shipped_weights
-from salientvo.nn.config import CPU_NETWORK, PAPER_NETWORK, NetworkConfig
+from salientvo.nn.config import CPU_NETWORK, DPVO_NETWORK, PAPER_NETWORK, NetworkConfig
 from salientvo.nn.network import load_weights, random_network
 from salientvo.nn.precision import Precision
 from salientvo.vo.config import PatchSelectionMode, VOConfig
@@ -18,7 +18,11 @@ from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import NetworkPredictor
 
 #: the architecture a preset uses when no weights file is given
-PRESET_NETWORKS: dict[str, NetworkConfig] = {"paper": PAPER_NETWORK, "cpu": CPU_NETWORK}
+PRESET_NETWORKS: dict[str, NetworkConfig] = {
+    "paper": PAPER_NETWORK,
+    "cpu": CPU_NETWORK,
+    "dpvo": DPVO_NETWORK,
+}
 RANDOM_WEIGHTS_WARNING = (
     "WARNING: no weights file: running a network with a seeded RANDOM initialisation. "
     "Its trajectories are not meaningful; pass --weights FILE with trained weights."

@@ -42,14 +42,14 @@ import torch
 
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.trajectory import Trajectory
-from salientvo.nn.grid import feature_intrinsics, feature_size, feature_to_image
+from salientvo.nn.grid import FeatureGrid, feature_size
 from salientvo.vo.anchors import Anchor, AnchoredPoses
 from salientvo.vo.config import VOConfig
 from salientvo.vo.graph import PatchGraph, new_frame_edges, random_inv_depth, seeded_inv_depth
 from salientvo.vo.keyframes import redundant_keyframe
 from salientvo.vo.lost import LostRule
 from salientvo.vo.motion import DampedVelocityPrior, PosePrior
-from salientvo.vo.predictor import FlowPredictor
+from salientvo.vo.predictor import FlowPredictor, feature_grid_of
 from salientvo.vo.retirement import drop_old_edges, frames_to_retire
 from salientvo.vo.static import StaticProbe
 from salientvo.vo.step import timed, update_step
@@ -58,9 +58,9 @@ from salientvo.vo.step import timed, update_step
 STILL_FLOW = 0.25
 
 
-def _colours_at(image: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+def _colours_at(image: torch.Tensor, centres: torch.Tensor, grid: FeatureGrid) -> torch.Tensor:
     """RGB (M, 3) uint8 of an image (3, H, W) at feature-grid centres (M, 2)."""
-    uv = feature_to_image(centres.cpu()).round().long()
+    uv = grid.feature_to_image(centres.cpu()).round().long()
     h, w = image.shape[-2:]
     u, v = uv[:, 0].clamp(0, w - 1), uv[:, 1].clamp(0, h - 1)
     return image[:, v, u].T.to(torch.uint8).cpu()
@@ -113,6 +113,8 @@ class VisualOdometry:
         before_initialisation: Callable[[PatchGraph], None] | None = None,
     ) -> None:
         self.predictor = predictor
+        #: where the predictor's feature pixels sit on the image (the network's convention)
+        self.grid = feature_grid_of(predictor)
         self.config = config or VOConfig()
         c = self.config
         self.on_final_pose = on_final_pose
@@ -154,7 +156,7 @@ class VisualOdometry:
             self.image_size = (int(image.shape[-2]), int(image.shape[-1]))
         with timed(self.stage_seconds, "features and patches"):
             centres = self.predictor.add_frame(frame, image, self.generator)
-        K = feature_intrinsics(torch.as_tensor(intrinsics, dtype=self.dtype))
+        K = self.grid.intrinsics(torch.as_tensor(intrinsics, dtype=self.dtype))
         pose = self.predicted_pose(frame, timestamp)
         inv_depth = self._initial_inv_depth(centres.shape[0])
         g = self.graph
@@ -167,7 +169,8 @@ class VisualOdometry:
             self.pending_static.append((frame, probe))
             self.predictor.drop_frame(frame)
             return FrameResult(frame, timestamp, self.pose_of(frame), TrackingStatus.STATIC)
-        g.add_frame(frame, timestamp, pose, K, centres, inv_depth, _colours_at(image, centres))
+        colours = _colours_at(image, centres, self.grid)
+        g.add_frame(frame, timestamp, pose, K, centres, inv_depth, colours)
         self.probe.keep(image)
         self._anchor_static_frames(frame)
         g.add_edges(new_frame_edges(len(g), g.patches_per_frame, self.config.patch_lifetime))
@@ -238,7 +241,7 @@ class VisualOdometry:
         confidence = torch.where(count > 0, total / count.clamp_min(1), confidence)
         return PatchConfidence(
             frame=g.frame_ids[position],
-            centres=feature_to_image(g.centres[position]),
+            centres=self.grid.feature_to_image(g.centres[position]),
             confidence=confidence,
         )
 
@@ -248,7 +251,7 @@ class VisualOdometry:
         pts = self.retired_points + [g.frame_points(i) for i in range(len(g))]
         cols = self.retired_colours + list(g.colours)  # every frame was added with its colours
         frames = self.retired_frames + [self._patch_frames(i) for i in range(len(g))]
-        pixels = self.retired_pixels + [feature_to_image(g.centres[i]) for i in range(len(g))]
+        pixels = self.retired_pixels + [self.grid.feature_to_image(c) for c in g.centres]
         if not pts:
             return PointCloud(
                 torch.zeros(0, 3),
@@ -377,7 +380,7 @@ class VisualOdometry:
         self.retired_points.append(g.frame_points(0))
         self.retired_colours.append(g.colours[0])
         self.retired_frames.append(self._patch_frames(0))
-        self.retired_pixels.append(feature_to_image(g.centres[0]))
+        self.retired_pixels.append(self.grid.feature_to_image(g.centres[0]))
         self._remove_position(0)
 
     def _report_final(self, frame: int, pose: SE3) -> None:

@@ -7,7 +7,10 @@ confidence Σ. The network predictor below is the paper's; the training unroll h
 (:class:`salientvo.train.unroll.ClipPredictor`, the features of a whole clip with their
 gradient), and both compute their edges with :func:`predict_edges`;
 :class:`salientvo.eval.oracle.FlowOracle` answers from ground truth. Coordinates are on the
-feature grid (:mod:`salientvo.nn.grid`).
+feature grid (:mod:`salientvo.nn.grid`); a predictor whose feature pixels sit elsewhere on
+the image than salientvo's default says where with a ``feature_grid`` attribute (the
+network predictor: its architecture's, e.g. DPVO's K/4), which the odometry follows
+(:func:`feature_grid_of`).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Protocol
 import torch
 
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
+from salientvo.nn.grid import FeatureGrid
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.precision import Precision, check_precision, network_precision
 from salientvo.nn.salient import SalientConfig, select_random, select_salient
@@ -68,6 +72,12 @@ class FlowPredictor(EdgePredictor, Protocol):
         ...
 
 
+def feature_grid_of(predictor: object) -> FeatureGrid:
+    """The feature grid a predictor declares (``feature_grid``), else salientvo's default."""
+    grid = getattr(predictor, "feature_grid", None)
+    return grid if isinstance(grid, FeatureGrid) else FeatureGrid()
+
+
 @dataclass(frozen=True)
 class EdgeFeatures:
     """The features the edges of a request read, stacked over its graph positions."""
@@ -97,6 +107,7 @@ def predict_edges(
         request.target,
         request.coords,
         config.corr_radius,
+        config.corr_level_coords,
     )
     toc = time.perf_counter()
     out = network.update(
@@ -137,6 +148,8 @@ class NetworkPredictor:
         check_precision(precision, self.device)
         self.precision = precision
         self.config = network.config
+        #: where the network's feature pixels sit on the image (its architecture's)
+        self.feature_grid = network.config.feature_grid
         self.hidden_dim = network.config.context_dim
         self.patch_radius = network.config.patch_radius
         self.num_patches = num_patches
