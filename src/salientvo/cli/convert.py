@@ -20,10 +20,9 @@ The key mapping and what still differs from DPVO: docs/dpvo.md.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-from salientvo.cli.runtime import EXIT_INPUT, EXIT_OK, output_path_problem
+from salientvo.cli.runtime import EXIT_OK, input_error, output_path_problem
 from salientvo.nn.dpvo_checkpoint import CheckpointError, ConversionReport, convert_dpvo_checkpoint
 
 PROG = "salientvo convert"
@@ -52,8 +51,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _error(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    return EXIT_INPUT
+    return input_error(PROG, message)
 
 
 def _summary(report: ConversionReport) -> list[str]:

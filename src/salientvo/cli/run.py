@@ -30,6 +30,7 @@ from salientvo.cli.runtime import (
     EXIT_TERMINATED,
     Terminated,
     deterministic_cuda,
+    input_error,
     output_path_problem,
     sigterm_raises,
 )
@@ -151,8 +152,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _error(message: str) -> int:
-    print(f"salientvo run: error: {message}", file=sys.stderr)
-    return EXIT_INPUT
+    return input_error("salientvo run", message)
 
 
 def _output_problem(args: argparse.Namespace) -> str | None:

@@ -95,6 +95,12 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
 
+def input_error(command: str, message: str) -> int:
+    """Print ``<command>: error: <message>`` on stderr; the bad-input exit status."""
+    print(f"{command}: error: {message}", file=sys.stderr)
+    return EXIT_INPUT
+
+
 @contextlib.contextmanager
 def sigterm_raises() -> Iterator[None]:
     """Within the block, SIGTERM raises :class:`Terminated` (so that finished work can be

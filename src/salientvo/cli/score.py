@@ -16,7 +16,7 @@ import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from salientvo.cli.runtime import EXIT_INPUT, EXIT_OK, output_path_problem
+from salientvo.cli.runtime import EXIT_INPUT, EXIT_OK, input_error, output_path_problem
 from salientvo.data.pose_files import PoseFile, read_pose_file_any
 from salientvo.geometry.align import Alignment, AlignmentError
 from salientvo.geometry.metrics import (
@@ -82,8 +82,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _error(message: str) -> int:
-    print(f"salientvo score: error: {message}", file=sys.stderr)
-    return EXIT_INPUT
+    return input_error("salientvo score", message)
 
 
 def _span(trajectory: Trajectory) -> str:

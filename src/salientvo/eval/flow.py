@@ -25,7 +25,7 @@ import torch
 from salientvo.data.sequence import ImageSequence
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.reprojection import Edges, reproject_patches
-from salientvo.nn.grid import FEATURE_STRIDE, FeatureGrid
+from salientvo.nn.grid import FEATURE_STRIDE, SALIENTVO_GRID, FeatureGrid
 from salientvo.vo.predictor import FlowPredictor, FlowRequest, feature_grid_of
 
 #: a patch whose rendered depth in frame b differs from its reprojected depth by more than
@@ -93,12 +93,11 @@ def true_reprojection(
     b: int,
     centres: torch.Tensor,
     radius: int,
-    grid: FeatureGrid | None = None,
+    grid: FeatureGrid = SALIENTVO_GRID,
 ) -> TrueReprojection:
     """Frame a's patches with centres (M, 2) (feature pixels of ``grid``, default
     salientvo's) in frame b, from the rendered depth and the true poses; ``visible``: in
     front of b, inside its feature map and not occluded there."""
-    grid = grid or FeatureGrid()
     if sequence.ground_truth is None:
         raise ValueError(f"sequence {sequence.name} has no ground-truth poses")
     K = grid.intrinsics(torch.tensor(sequence.calibration.intrinsics, dtype=torch.float64))

@@ -24,6 +24,9 @@ class CorrLevelCoords(StrEnum):
 #: them only where they differ from it, so that files written without them stay the same
 OPTIONAL_SINCE_FIRST_RELEASE = ("input_range", "grid_offset", "corr_level_coords")
 
+#: the input range of salientvo's own networks (pixel values 0 … 255 → -1 … 1)
+SALIENTVO_INPUT_RANGE = (-1.0, 1.0)
+
 
 @dataclass(frozen=True)
 class NetworkConfig:
@@ -42,7 +45,7 @@ class NetworkConfig:
     corr_levels: tuple[int, ...] = (1, 4)
     #: (low, high): pixel values 0 … 255 reach the encoders scaled linearly onto this
     #: range (salientvo: -1 … 1; DPVO: 2·I/255 − 0.5, i.e. -0.5 … 1.5)
-    input_range: tuple[float, float] = (-1.0, 1.0)
+    input_range: tuple[float, float] = SALIENTVO_INPUT_RANGE
     #: feature pixel x is centred on image pixel 4x + grid_offset (salientvo: 1.5; DPVO: 0,
     #: feature intrinsics K/4); see salientvo.nn.grid
     grid_offset: float = IMAGE_TO_FEATURE_OFFSET

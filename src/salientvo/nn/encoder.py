@@ -13,14 +13,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from salientvo.nn.config import NetworkConfig
-
-#: the default ``NetworkConfig.input_range``
-DEFAULT_INPUT_RANGE = (-1.0, 1.0)
+from salientvo.nn.config import SALIENTVO_INPUT_RANGE, NetworkConfig
 
 
 def normalise_images(
-    images: torch.Tensor, input_range: tuple[float, float] = DEFAULT_INPUT_RANGE
+    images: torch.Tensor, input_range: tuple[float, float] = SALIENTVO_INPUT_RANGE
 ) -> torch.Tensor:
     """(..., 3, H, W) uint8 or float in [0, 255] → float32 in ``input_range`` (low, high)."""
     low, high = input_range

@@ -60,6 +60,10 @@ class FeatureGrid:
         return feature_intrinsics(intrinsics, self.offset)
 
 
+#: salientvo's own feature grid
+SALIENTVO_GRID = FeatureGrid()
+
+
 def feature_size(height: int, width: int) -> tuple[int, int]:
     """(height, width) of the feature grid of an image of that size."""
     return height // FEATURE_STRIDE, width // FEATURE_STRIDE

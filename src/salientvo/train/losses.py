@@ -258,6 +258,12 @@ def pose_loss(
 # ---------------------------------------------------------------------- epipolar term
 
 
+def _pairs_with_baseline(T_ji: SE3, edges: Edges, min_baseline: float) -> torch.Tensor:
+    """(E,) the edges between two frames whose relative poses (E,) ``T_ji`` are more than
+    ``min_baseline`` apart (the pairs an epipolar line or a depth is defined for)."""
+    return (edges.source != edges.target) & (T_ji.translation.norm(dim=-1) > min_baseline)
+
+
 def epipolar_loss(
     T_true: SE3,
     intrinsics: torch.Tensor,
@@ -275,9 +281,8 @@ def epipolar_loss(
     T = SE3(T_true.data.to(torch.float64))
     i, j = edges.source, edges.target
     T_ji = T[j].inv().compose(T[i])
-    baseline = T_ji.translation.norm(dim=-1)
     step = float(mean_step(T))
-    usable = (i != j) & (baseline > min_baseline_steps * max(step, MIN_STEP_LENGTH))
+    usable = _pairs_with_baseline(T_ji, edges, min_baseline_steps * max(step, MIN_STEP_LENGTH))
     K = intrinsics.to(torch.float64)
     F = fundamental_matrix(T_ji, K[i], K[j]).to(targets.dtype)
     distance = sampson_distance(F, centres[edges.patch].to(targets.dtype), targets)
@@ -329,7 +334,7 @@ def consistency_loss(
     )
     i, j = edges.source, edges.target
     seen = reproject(T, K, uv[edges.patch][:, None], solved.inv_depth[edges.patch], i, j)
-    baseline = T[j].inv().compose(T[i]).translation.norm(dim=-1)
-    usable = (i != j) & seen.valid[:, 0] & (baseline > min_baseline_steps * est_step)
+    T_ji = T[j].inv().compose(T[i])
+    usable = _pairs_with_baseline(T_ji, edges, min_baseline_steps * est_step) & seen.valid[:, 0]
     distance = _safe_norm(targets - seen.coords[:, 0].to(targets.dtype))
     return masked_mean(distance.clamp(max=max_distance_px), usable)

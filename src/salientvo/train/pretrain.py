@@ -221,7 +221,7 @@ def pretrain_loss(
     device = next(model.parameters()).device
     images = sample.images.to(device) * PIXEL_MAX
     flow_stage = config.sub_stage is SubStage.FLOW
-    fmap = model.fnet(normalise_images(images))
+    fmap = model.fnet(normalise_images(images, model.config.input_range))
     selection = select_patches(
         fmap,
         config.num_salient,

@@ -318,8 +318,8 @@ def pose_unroll_loss(
             form=terms.form,
         )
         loss = last.loss
+        state = result.state
         if terms.epipolar_weight > 0:
-            state = result.state
             distance = epipolar_loss(
                 T_true[:n],
                 state.intrinsics,
@@ -332,7 +332,6 @@ def pose_unroll_loss(
             epipolar.append(float(distance.detach()))
             loss = loss + terms.epipolar_weight * distance
         if terms.consistency_weight > 0:
-            state = result.state
             distance = consistency_loss(
                 T_true[:n],
                 result.T_world_cam,

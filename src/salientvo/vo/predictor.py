@@ -23,7 +23,7 @@ from typing import Protocol
 import torch
 
 from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
-from salientvo.nn.grid import FeatureGrid
+from salientvo.nn.grid import SALIENTVO_GRID, FeatureGrid
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.precision import Precision, check_precision, network_precision
 from salientvo.nn.salient import SalientConfig, select_random, select_salient
@@ -75,7 +75,7 @@ class FlowPredictor(EdgePredictor, Protocol):
 def feature_grid_of(predictor: object) -> FeatureGrid:
     """The feature grid a predictor declares (``feature_grid``), else salientvo's default."""
     grid = getattr(predictor, "feature_grid", None)
-    return grid if isinstance(grid, FeatureGrid) else FeatureGrid()
+    return grid if isinstance(grid, FeatureGrid) else SALIENTVO_GRID
 
 
 @dataclass(frozen=True)
