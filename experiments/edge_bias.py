@@ -2,7 +2,10 @@
 long a motion), or only noisy?
 
     python experiments/edge_bias.py WEIGHTS [WEIGHTS ...] [--root DIR]
-        [--patch-lifetime 3] [--image-margin 0] [--out out/edge_bias]
+        [--patch-lifetime 3] [--image-margin 0] [--ablate none|agg_pair|agg_patch]
+        [--remove-frame-mean] [--gate-delta off|net|true|net-minus-frame-mean|
+        net-minus-frame-affine|shuffled|net-minus-patch-mean|true-plus-noise] [--noise-px S]
+        [--out out/edge_bias]
 
 The odometry (CPU preset with the given lifetime and margin) runs over each sequence with
 its predictor wrapped as in :mod:`salientvo.eval.edge_flow`; for every visible edge between
@@ -15,6 +18,24 @@ and how coherent the errors of the edges into one frame are (|mean error| · √
 over the n landed edges into a target frame at one update: below 1 for independent errors,
 median about 0.85 for 2-D Gaussian ones; up to √n for errors all alike, which the BA takes for
 motion).
+``--ablate`` zeroes one soft aggregation of the update operator (its residual branch
+contributes nothing), to see whether the shared component comes from it.
+``--remove-frame-mean`` is a diagnostic intervention: before the odometry receives δ, the
+mean error of the landed edges into each target frame (against the truth) is subtracted
+from δ of every visible edge into that frame: what the odometry would reach without the
+shared component, the rest of the error kept. ``--gate-delta`` keeps the confidence only
+on visible edges whose network target lands within 1 px of the truth (the ``true-gate``
+audit) and gives those edges the network's δ (``net``), the true δ (``true``: is it the
+sub-pixel error or which edges land?) or the network's δ less the frame's mean landed error
+(``net-minus-frame-mean``) or less an affine field of the target's position fitted to
+the frame's landed errors by least squares (``net-minus-frame-affine``: shift, zoom,
+rotation and shear, the low-order part of the error that a pose change of the frame mimics),
+the true δ plus the error of another landed edge of the same request, drawn at random
+(``shuffled``: the network's errors with their structure destroyed), or the network's δ
+less the mean landed error of the edge's patch over its target frames
+(``net-minus-patch-mean``: without an offset that stays with the patch), or the true δ
+plus Gaussian noise of ``--noise-px`` per axis drawn per update (``true-plus-noise``: how
+much independent error of a given size costs on these sequences and this graph).
 Printed per weights, for edges the network has brought within 1 px (after δ) and true
 flow of at least 1 px: the share of edges, the mean and median error along and across
 (feature pixels), the confidence-weighted mean along, and the median ratio of the
@@ -44,6 +65,13 @@ RECORDS: list[np.ndarray] = []
 COHERENCE: list[float] = []
 #: a frame's edges into a target frame are pooled when at least this many landed
 MIN_POOLED_EDGES = 8
+#: set by --remove-frame-mean
+REMOVE_FRAME_MEAN: list[bool] = [False]
+#: set by --gate-delta
+GATE_DELTA: list[str] = ["off"]
+SHUFFLE_GENERATOR = torch.Generator().manual_seed(0)
+#: set by --noise-px
+NOISE_PX: list[float] = [0.0]
 
 
 class BiasAudit(EdgeAudit):
@@ -76,12 +104,68 @@ class BiasAudit(EdgeAudit):
         RECORDS.append(rows.numpy())
         landed = keep & (error.norm(dim=1) <= LANDED_PX) & (length >= MIN_FLOW_PX)
         tgt = ids[request.target]
+        delta = out.delta.clone()
         for frame in torch.unique(tgt[landed]).tolist():
-            e = error[landed & (tgt == frame)]
+            into = landed & (tgt == frame)
+            e = error[into]
             if e.shape[0] >= MIN_POOLED_EDGES:
                 rms = float(e.pow(2).sum(1).mean().sqrt())
                 COHERENCE.append(float(e.mean(0).norm()) * e.shape[0] ** 0.5 / max(rms, 1e-9))
+                if REMOVE_FRAME_MEAN[0] or GATE_DELTA[0] == "net-minus-frame-mean":
+                    shift = e.mean(0).to(delta.dtype)
+                    delta[keep & (tgt == frame)] -= shift
+                elif GATE_DELTA[0] == "net-minus-frame-affine":
+                    xy1 = torch.cat([truth[into], torch.ones_like(truth[into][:, :1])], 1)
+                    field = torch.linalg.lstsq(xy1.double(), e.double()).solution
+                    into_all = keep & (tgt == frame)
+                    at = torch.cat([truth[into_all], torch.ones_like(truth[into_all][:, :1])], 1)
+                    delta[into_all] -= (at.double() @ field).to(delta.dtype)
+        if GATE_DELTA[0] != "off":
+            return _gated(request, out, truth, visible, error, delta)
+        if REMOVE_FRAME_MEAN[0]:
+            return replace(out, delta=delta)
         return out
+
+
+def _gated(request, out, truth, visible, error, minus_mean):
+    """Confidence 0 except on visible edges that land within LANDED_PX; their δ as chosen."""
+    landed = visible & (error.norm(dim=1) <= LANDED_PX)
+    if GATE_DELTA[0] == "true":
+        true_delta = (out.delta.float() - error).to(out.delta.dtype)  # truth - reprojection
+        delta = torch.where(landed[:, None], true_delta, out.delta)
+    elif GATE_DELTA[0] in ("net-minus-frame-mean", "net-minus-frame-affine"):
+        delta = minus_mean
+    elif GATE_DELTA[0] == "shuffled":
+        picked = torch.nonzero(landed).squeeze(1)
+        order = torch.randperm(picked.numel(), generator=SHUFFLE_GENERATOR)
+        true_delta = out.delta.float() - error
+        delta = out.delta.clone()
+        delta[picked] = (true_delta[picked] + error[picked[order]]).to(delta.dtype)
+    elif GATE_DELTA[0] == "true-plus-noise":
+        noise = torch.randn(error.shape, generator=SHUFFLE_GENERATOR) * NOISE_PX[0]
+        delta = torch.where(landed[:, None], out.delta.float() - error + noise, out.delta.float())
+        delta = delta.to(out.delta.dtype)
+    elif GATE_DELTA[0] == "net-minus-patch-mean":
+        delta = out.delta.clone()
+        patches, group = torch.unique(request.patch[landed], return_inverse=True)
+        total = torch.zeros(patches.numel(), 2).index_add_(0, group, error[landed])
+        count = torch.zeros(patches.numel()).index_add_(0, group, torch.ones(group.numel()))
+        mean = total / count[:, None]
+        several = (count >= 2)[group]
+        shift = torch.where(several[:, None], mean[group], torch.zeros_like(mean[group]))
+        delta[landed] -= shift.to(delta.dtype)
+    else:
+        delta = out.delta
+    weight = torch.where(landed[:, None], out.weight, torch.zeros_like(out.weight))
+    return replace(out, delta=delta, weight=weight)
+
+
+def ablate(predictor, name: str) -> None:
+    """Zero the output of the update operator's soft aggregation ``name``."""
+    if name == "none":
+        return
+    module = getattr(predictor.network.update, name)
+    module.register_forward_hook(lambda _m, _args, output: torch.zeros_like(output))
 
 
 def summarise(rows: np.ndarray) -> str:
@@ -92,7 +176,8 @@ def summarise(rows: np.ndarray) -> str:
     return (
         f"share {sel.mean():.2f}, along mean {a.mean():+.3f} median {np.median(a):+.3f}, "
         f"across mean {c.mean():+.3f} median {np.median(c):+.3f}, weighted along "
-        f"{(a * w).sum() / w.sum():+.3f}, flow ratio median {np.median(ratio):.4f} "
+        f"{(a * w).sum() / w.sum():+.3f}, rms {np.sqrt((a**2 + c**2).mean()):.3f}, "
+        f"flow ratio median {np.median(ratio):.4f} "
         f"(n = {sel.sum()})\n" + _lag(rows)
     )
 
@@ -120,8 +205,28 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=None)
     parser.add_argument("--patch-lifetime", type=int, default=3)
     parser.add_argument("--image-margin", type=float, default=0.0)
+    parser.add_argument("--ablate", choices=["none", "agg_pair", "agg_patch"], default="none")
+    parser.add_argument("--remove-frame-mean", action="store_true")
+    parser.add_argument(
+        "--gate-delta",
+        choices=[
+            "off",
+            "net",
+            "true",
+            "net-minus-frame-mean",
+            "net-minus-frame-affine",
+            "shuffled",
+            "net-minus-patch-mean",
+            "true-plus-noise",
+        ],
+        default="off",
+    )
+    parser.add_argument("--noise-px", type=float, default=0.0)
     parser.add_argument("--out", type=Path, default=Path("out/edge_bias"))
     args = parser.parse_args()
+    REMOVE_FRAME_MEAN[0] = args.remove_frame_mean
+    GATE_DELTA[0] = args.gate_delta
+    NOISE_PX[0] = args.noise_px
     torch.manual_seed(0)
     sequences = benchmark_sequences(args.root, args.out / "tuning")
     config = replace(
@@ -134,6 +239,7 @@ def main() -> None:
         COHERENCE.clear()
         file = None if weights == "shipped" else weights
         predictor = build_odometry(config, file).odometry.predictor
+        ablate(predictor, args.ablate)
         result = audit_edges(predictor, sequences, config, BiasAudit)
         print(f"\n{weights}: {summarise(np.concatenate(RECORDS))}")
         c = np.array(COHERENCE)

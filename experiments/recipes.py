@@ -239,6 +239,25 @@ LONG_ANCHORED_TUNE_RECIPE = _long_tune("long-anchored-tune", 0.0)
 LONG_CONSISTENT_TUNE_RECIPE = _long_tune("long-consistent-tune", CONSISTENCY_WEIGHT)
 
 
+#: flow pre-training steps of `long-flow`: ten times `small`'s, a few hours of one thread
+LONG_FLOW_STEPS = 10 * SMALL_RECIPE.flow.optim.steps
+
+
+def _long_flow() -> Recipe:
+    """`long-anchored` after ten times `small`'s flow pre-training: the self-supervised
+    stage is what teaches δ its precision, and the anchored pose loss keeps it
+    (docs/experiments/sub-pixel-error.md)."""
+    a = LONG_ANCHORED_RECIPE
+    flow = replace(
+        a.flow,
+        optim=replace(a.flow.optim, steps=LONG_FLOW_STEPS, checkpoint_every=LONG_CHECKPOINT_EVERY),
+    )
+    return replace(a, name="long-flow", flow=flow)
+
+
+LONG_FLOW_RECIPE = _long_flow()
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -253,5 +272,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         LONG_ANCHORED_RECIPE,
         LONG_ANCHORED_TUNE_RECIPE,
         LONG_CONSISTENT_TUNE_RECIPE,
+        LONG_FLOW_RECIPE,
     )
 }
