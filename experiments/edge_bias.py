@@ -5,7 +5,7 @@ long a motion), or only noisy?
         [--patch-lifetime 3] [--image-margin 0] [--ablate none|agg_pair|agg_patch]
         [--remove-frame-mean] [--gate-delta off|net|true|net-minus-frame-mean|
         net-minus-frame-affine|shuffled|net-minus-patch-mean|true-plus-noise] [--noise-px S]
-        [--out out/edge_bias]
+        [--true-depth-seed] [--out out/edge_bias]
 
 The odometry (CPU preset with the given lifetime and margin) runs over each sequence with
 its predictor wrapped as in :mod:`salientvo.eval.edge_flow`; for every visible edge between
@@ -36,6 +36,10 @@ less the mean landed error of the edge's patch over its target frames
 (``net-minus-patch-mean``: without an offset that stays with the patch), or the true δ
 plus Gaussian noise of ``--noise-px`` per axis drawn per update (``true-plus-noise``: how
 much independent error of a given size costs on these sequences and this graph).
+``--true-depth-seed``: once the odometry is initialised, a new frame's patches start at
+their true inverse depths (rendered depth) scaled so that their median is the odometry's
+usual seed (the median of the recent patches): what a depth seed with the true shape of
+the scene would give, the scale left to the odometry.
 Printed per weights, for edges the network has brought within 1 px (after δ) and true
 flow of at least 1 px: the share of edges, the mean and median error along and across
 (feature pixels), the confidence-weighted mean along, and the median ratio of the
@@ -52,9 +56,11 @@ import numpy as np
 import torch
 
 from salientvo.eval.edge_flow import EdgeAudit, audit_edges
+from salientvo.eval.flow import _depth_at
 from salientvo.eval.tuning import benchmark_sequences
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
+from salientvo.vo.odometry import VisualOdometry
 
 #: edges counted: true flow at least this long, and the target within this of the truth
 MIN_FLOW_PX = 1.0
@@ -160,6 +166,30 @@ def _gated(request, out, truth, visible, error, minus_mean):
     return replace(out, delta=delta, weight=weight)
 
 
+def seed_true_depths() -> None:
+    """Make VisualOdometry start new patches at their true relative inverse depths (see
+    ``--true-depth-seed``)."""
+    usual = VisualOdometry._initial_inv_depth
+
+    def seeded(self, count: int) -> torch.Tensor:
+        base = usual(self, count)
+        audit = self.predictor
+        if not self.initialised or not isinstance(audit, EdgeAudit):
+            return base
+        frame = self.count - 1
+        uv = audit.feature_grid.feature_to_image(audit.centres[frame].double()).numpy()
+        depth = torch.as_tensor(_depth_at(audit.sequence.depth(frame), uv))
+        ok = torch.isfinite(depth) & (depth > 0)
+        if int(ok.sum()) < count // 2:
+            return base
+        inv = torch.where(ok, 1.0 / depth.clamp(min=1e-6), torch.nan)
+        inv = inv / inv[ok].median() * base.median().double()
+        inv = torch.where(ok, inv, base.median().double())
+        return inv.to(base.dtype)
+
+    VisualOdometry._initial_inv_depth = seeded
+
+
 def ablate(predictor, name: str) -> None:
     """Zero the output of the update operator's soft aggregation ``name``."""
     if name == "none":
@@ -222,11 +252,14 @@ def main() -> None:
         default="off",
     )
     parser.add_argument("--noise-px", type=float, default=0.0)
+    parser.add_argument("--true-depth-seed", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("out/edge_bias"))
     args = parser.parse_args()
     REMOVE_FRAME_MEAN[0] = args.remove_frame_mean
     GATE_DELTA[0] = args.gate_delta
     NOISE_PX[0] = args.noise_px
+    if args.true_depth_seed:
+        seed_true_depths()
     torch.manual_seed(0)
     sequences = benchmark_sequences(args.root, args.out / "tuning")
     config = replace(
