@@ -154,7 +154,12 @@ def _region_correlation(
     rx = (lo[:, 0, None] - radius + offs)[:, None, :]  # (E, 1, S) the region's columns
     ry = (lo[:, 1, None] - radius + offs)[:, :, None]  # (E, S, 1) and rows
     region = _gather(fmap, target, _flat_index(fmap, rx, ry).reshape(E, S * S))  # (E, S², C)
-    dots = torch.bmm(feats, region.transpose(1, 2))  # (E, K, S²)
+    if E == 1:
+        # A batch of one takes another kernel, whose sums may differ in the last bit: two
+        # copies keep every edge's products the same whichever edges it is computed with.
+        dots = torch.bmm(feats.expand(2, -1, -1), region.expand(2, -1, -1).transpose(1, 2))[:1]
+    else:
+        dots = torch.bmm(feats, region.transpose(1, 2))  # (E, K, S²)
     # Each pixel's grid inside the region: its start (grid start - region start, in
     # [0, spread]) plus the grid's offsets.
     local = ibase - lo[:, None, :]  # (E, K, 2)
