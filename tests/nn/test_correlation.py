@@ -1,3 +1,4 @@
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -93,3 +94,64 @@ def test_correlation_equals_brute_force_for_every_spread_of_the_patch_pixels():
     want = reference([fmap], levels, pf, patch[:1], target[:1], edge, 3)
     torch.testing.assert_close(got, want, atol=1e-10, rtol=1e-10)
     assert bool((want == 0).any()) and bool((want != 0).any())
+
+
+def _cache_case(seed: int):
+    torch.manual_seed(seed)
+    fmap = torch.randn(3, 8, 24, 28)
+    levels = (1, 4)
+    pyramid = C.feature_pyramid(fmap, levels)
+    centres = torch.tensor([[5.0, 6.0], [12.0, 9.0], [20.0, 16.0], [8.0, 18.0]])
+    pf = C.patch_features(fmap, torch.tensor([0, 1, 2, 0]), centres, 1)
+    off = torch.stack(
+        torch.meshgrid(torch.arange(-1.0, 2), torch.arange(-1.0, 2), indexing="xy"), -1
+    )
+    return pyramid, levels, pf, centres, off
+
+
+def test_region_cache_gives_the_same_correlation_and_reuses_unmoved_regions():
+    pyramid, levels, pf, centres, off = _cache_case(1)
+    patch = torch.tensor([0, 1, 2, 3, 0, 1])
+    target = torch.tensor([1, 2, 0, 1, 2, 0])
+    keys = torch.tensor([10, 11, 12, 13, 14, 15])
+    shift = torch.tensor(
+        [[0.3, -0.7], [2.25, 1.5], [-1.6, 0.1], [0.5, 0.5], [1.2, -2.1], [0.1, 0.2]]
+    )
+    coords = centres[patch][:, None, None] + off[None] + shift[:, None, None]
+    cache = C.RegionCache()
+    with torch.no_grad():
+        first = C.correlate(pyramid, levels, pf, patch, target, coords, 3, cache=cache, keys=keys)
+        assert torch.equal(first, C.correlate(pyramid, levels, pf, patch, target, coords, 3))
+        assert (cache.reused, cache.computed) == (0, 12)
+        # Next call: edge 10 moves within its pixel (reused), 11 moves by 2 pixels
+        # (recomputed), 12 is gone, 16 is new; the others stay where they were.
+        moved = coords.clone()
+        moved[0] += 0.05
+        moved[1] += 2.0
+        keep = torch.tensor([0, 1, 3, 4, 5, 2])
+        patch2, target2 = patch[keep], target[keep]
+        keys2 = torch.tensor([10, 11, 13, 14, 15, 16])
+        target2[-1] = 1  # the new edge: patch 2 into frame 1
+        coords2 = moved[keep]
+        second = C.correlate(
+            pyramid, levels, pf, patch2, target2, coords2, 3, cache=cache, keys=keys2
+        )
+        plain = C.correlate(pyramid, levels, pf, patch2, target2, coords2, 3)
+    assert torch.equal(second, plain)
+    # Reused: edges 10, 13, 14 and 15 at both levels; computed: 11 and 16 at both.
+    assert (cache.reused, cache.computed) == (8, 12 + 4)
+
+
+def test_region_cache_discards_marked_keys_and_refuses_gradients():
+    pyramid, levels, pf, centres, off = _cache_case(2)
+    patch, target = torch.tensor([0, 1]), torch.tensor([1, 2])
+    keys = torch.tensor([7, 8])
+    coords = centres[patch][:, None, None] + off[None]
+    cache = C.RegionCache()
+    with torch.no_grad():
+        C.correlate(pyramid, levels, pf, patch, target, coords, 3, cache=cache, keys=keys)
+        cache.discard(lambda k: k == 7)
+        C.correlate(pyramid, levels, pf, patch, target, coords, 3, cache=cache, keys=keys)
+    assert (cache.reused, cache.computed) == (2, 6)  # edge 8's two levels reused
+    with pytest.raises(ValueError, match="inference"):
+        C.correlate(pyramid, levels, pf, patch, target, coords, 3, cache=cache, keys=keys)

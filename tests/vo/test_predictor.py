@@ -58,3 +58,55 @@ def test_float16_on_a_cpu_is_refused():
     network = load_weights(shipped_weights(CPU_NETWORK))
     with pytest.raises(ValueError, match="float16 needs a CUDA device"):
         NetworkPredictor(network, M, salient=True, nms_radius=1, precision=Precision.FLOAT16)
+
+
+def _request(centres: torch.Tensor, hidden_dim: int) -> FlowRequest:
+    source = torch.tensor([0] * M + [1] * M)
+    patch = source * M + torch.arange(M).repeat(2)
+    grid = torch.arange(-1.0, 2.0)
+    offsets = torch.stack(torch.meshgrid(grid, grid, indexing="xy"), -1)
+    coords = centres[patch][:, None, None] + offsets + 0.3
+    return FlowRequest((0, 1), M, source, 1 - source, patch, coords, torch.zeros(2 * M, hidden_dim))
+
+
+def test_a_frame_id_added_again_does_not_reuse_the_old_frames_correlation(tmp_path):
+    render_sequence(SynthConfig(frames=5, seed=2, width=320, height=240), tmp_path / "seq")
+    seq = read_tartanair(tmp_path / "seq")
+    images = [torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous() for i in (0, 2, 4)]
+    network = load_weights(shipped_weights(CPU_NETWORK))
+    D = network.config.context_dim
+    generator = torch.Generator().manual_seed(0)
+    reused = NetworkPredictor(network, M, salient=True, nms_radius=1)
+    first = [reused.add_frame(i, images[i], generator) for i in (0, 1)]
+    reused.predict(_request(torch.cat(first), D))
+    # Frame id 1 now names another image (as when one predictor serves two sequences).
+    again = reused.add_frame(1, images[2], generator)
+    request = _request(torch.cat([first[0], again]), D)
+    got = reused.predict(request)
+    fresh = NetworkPredictor(network, M, salient=True, nms_radius=1)
+    fresh.add_frame(0, images[0], generator)
+    fresh.add_frame(1, images[2], generator)
+    want = fresh.predict(request)
+    assert torch.equal(got.delta, want.delta) and torch.equal(got.weight, want.weight)
+    assert reused.region_cache.computed > 0
+
+
+def test_the_region_cache_leaves_the_trajectory_bit_identical(tmp_path):
+    from salientvo.vo.config import CPU_PRESET
+    from salientvo.vo.factory import build_odometry
+
+    render_sequence(SynthConfig(frames=24, seed=3, width=320, height=240), tmp_path / "seq")
+    seq = read_tartanair(tmp_path / "seq")
+    K = torch.tensor(seq.calibration.intrinsics)
+    trajectories, caches = [], []
+    for keep in (True, False):
+        vo = build_odometry(CPU_PRESET, None).odometry
+        if not keep:
+            vo.predictor.region_cache = None
+        for i in range(len(seq)):
+            vo.track(torch.from_numpy(seq.image(i)).permute(2, 0, 1), float(seq.timestamps[i]), K)
+        trajectories.append(vo.finish().T_world_cam.data)
+        caches.append(vo.predictor.region_cache)
+    assert torch.equal(trajectories[0], trajectories[1])
+    cache = caches[0]
+    assert cache.reused > cache.computed > 0  # most edges' regions stay from update to update

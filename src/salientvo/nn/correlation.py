@@ -9,11 +9,18 @@ one pixel wide, and every lookup outside the map is clamped onto that border.
 Bilinear interpolation is linear, so the (2r+1)² correlations of a pixel are bilinear
 combinations of its dot products with the (2r+2)² integer-grid features around
 ``floor(x_p)``: those are computed (a gather and a dot product), then combined.
+
+At inference most edges of one update were also in the previous one, and most of them
+still read the same integer-grid region (a pose or depth step moves a reprojection by a
+fraction of a pixel): a :class:`RegionCache` keeps each edge's dot products from one call
+to the next, so that only edges whose region moved are gathered and multiplied again.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -74,6 +81,88 @@ def patch_features(
 SPREAD_BUCKETS = (0, 1, 2, 3, 4, 6, 8, 12, 16)
 
 
+@dataclass(frozen=True)
+class _CachedRegions:
+    keys: torch.Tensor  # (n,) sorted edge keys
+    lo: torch.Tensor  # (n, 2) each region's origin (its patch pixels' minimum)
+    dots: torch.Tensor  # (n, K, S²) integer-grid dot products over the region
+
+
+class RegionCache:
+    """The integer-grid dot products of the regions that edges were last correlated in,
+    kept from one :func:`correlate` call to the next (inference only: they carry no
+    gradient).
+
+    Edges are named by caller-given int64 keys, one per edge, that must stand for the same
+    patch features and target frame features for as long as an entry with that key is
+    kept: the caller discards the entries of a frame whose features it drops or replaces
+    (:meth:`discard`). At the next call an edge with the same key, level, region size and
+    origin reuses its dot products (the same numbers the gather and product would give);
+    every other edge computes them. A call keeps only its own edges' entries.
+    """
+
+    def __init__(self) -> None:
+        self._entries: dict[tuple[int, int], _CachedRegions] = {}
+        self._next: dict[tuple[int, int], list[_CachedRegions]] | None = None
+        #: edges (summed over levels) whose dot products were reused / computed, all calls
+        self.reused = 0
+        self.computed = 0
+
+    def discard(self, stale: Callable[[torch.Tensor], torch.Tensor]) -> None:
+        """Drop the entries whose keys ``stale`` (keys (n,) → (n,) bool) marks."""
+        for name, entry in list(self._entries.items()):
+            keep = ~stale(entry.keys)
+            self._entries[name] = _CachedRegions(entry.keys[keep], entry.lo[keep], entry.dots[keep])
+
+    def _begin(self) -> None:
+        self._next = {}
+
+    def _commit(self) -> None:
+        assert self._next is not None
+        entries = {}
+        for name, parts in self._next.items():
+            keys = torch.cat([part.keys for part in parts])
+            order = torch.argsort(keys)
+            lo = torch.cat([part.lo for part in parts])
+            dots = torch.cat([part.dots for part in parts])
+            entries[name] = _CachedRegions(keys[order], lo[order], dots[order])
+        self._entries = entries
+        self._next = None
+
+    def _dots(
+        self,
+        name: tuple[int, int],
+        keys: torch.Tensor,
+        lo: torch.Tensor,
+        compute: Callable[[torch.Tensor], torch.Tensor],
+    ) -> torch.Tensor:
+        """The dot products (E, K, S²) of E edges of one level and region size ``name``:
+        reused where the previous call had the edge's key with the same origin, else
+        ``compute(mask)`` for the edges of ``mask``."""
+        assert self._next is not None
+        E = keys.shape[0]
+        hit = torch.zeros(E, dtype=torch.bool, device=keys.device)
+        old = self._entries.get(name)
+        if old is not None and old.keys.numel():
+            at = torch.searchsorted(old.keys, keys).clamp(max=old.keys.numel() - 1)
+            hit = (old.keys[at] == keys) & (old.lo[at] == lo).all(dim=1)
+        n_hit = int(hit.sum())
+        if E and n_hit == E:
+            dots = old.dots[at]
+        else:
+            fresh = compute(~hit)
+            if n_hit == 0:
+                dots = fresh
+            else:
+                dots = fresh.new_empty(E, *fresh.shape[1:])
+                dots[~hit] = fresh
+                dots[hit] = old.dots[at[hit]].to(fresh.dtype)
+        self.reused += n_hit
+        self.computed += E - n_hit
+        self._next.setdefault(name, []).append(_CachedRegions(keys, lo, dots))
+        return dots
+
+
 def _bilinear_window(dots: torch.Tensor, frac: torch.Tensor, radius: int) -> torch.Tensor:
     """(…, G, G) integer-grid dot products → (…, (2r+1)²) bilinear correlations."""
     frac = frac.to(dots.dtype)  # lerp's weight: the dots' dtype (lower under autocast)
@@ -85,7 +174,14 @@ def _bilinear_window(dots: torch.Tensor, frac: torch.Tensor, radius: int) -> tor
 
 
 def _level_correlation(
-    fmap: torch.Tensor, feats: torch.Tensor, target: torch.Tensor, coords: torch.Tensor, radius: int
+    fmap: torch.Tensor,
+    feats: torch.Tensor,
+    target: torch.Tensor,
+    coords: torch.Tensor,
+    radius: int,
+    cache: RegionCache | None = None,
+    keys: torch.Tensor | None = None,
+    level: int = 0,
 ) -> torch.Tensor:
     """One level: feats (E, K, C), coords (E, K, 2) in this level's pixels → (E, K, (2r+1)²).
 
@@ -95,7 +191,8 @@ def _level_correlation(
     read out of the product. S = 2r+2 + the spread of the patch's pixels (the largest
     difference of their integer coordinates), rounded up to one of ``SPREAD_BUCKETS``, so
     edges are grouped by it. Where a region would hold more pixels than the K grids
-    together (S² > K·(2r+2)²), the edge is computed pixel by pixel.
+    together (S² > K·(2r+2)²), the edge is computed pixel by pixel. With a ``cache``
+    (and the edges' ``keys``), the regions' dot products are reused where they can be.
     """
     E, K, _ = coords.shape
     G = 2 * radius + 2
@@ -117,16 +214,20 @@ def _level_correlation(
         group = order[start : start + count]
         start += count
         if i < len(bounds):
-            result = _region_correlation(
-                fmap,
-                feats[group],
-                target[group],
-                coords[group] - base[group],
-                ibase[group],
-                lo[group],
-                radius,
-                bounds[i],
-            )
+            S = G + bounds[i]
+            f, t, g_lo = feats[group], target[group], lo[group]
+            if cache is None or keys is None:
+                dots = _region_dots(fmap, f, t, g_lo, radius, S)
+            else:
+                dots = cache._dots(
+                    (level, S),
+                    keys[group],
+                    g_lo,
+                    lambda m, f=f, t=t, g_lo=g_lo, S=S: _region_dots(
+                        fmap, f[m], t[m], g_lo[m], radius, S
+                    ),
+                )
+            result = _region_window(dots, coords[group] - base[group], ibase[group], g_lo, radius)
         else:
             result = _pixelwise_correlation(
                 fmap, feats[group], target[group], coords[group], radius
@@ -135,31 +236,42 @@ def _level_correlation(
     return out
 
 
-def _region_correlation(
+def _region_dots(
     fmap: torch.Tensor,
     feats: torch.Tensor,
     target: torch.Tensor,
-    frac: torch.Tensor,
-    ibase: torch.Tensor,
     lo: torch.Tensor,
     radius: int,
-    spread: int,
+    S: int,
 ) -> torch.Tensor:
-    """Edges whose pixels' integer coordinates ``ibase`` (E, K, 2) lie within ``spread`` of
-    their minimum ``lo`` (E, 2): one shared region of S = 2r+2+spread pixels a side each."""
-    E, K, _ = ibase.shape
-    G = 2 * radius + 2
-    S = G + spread
-    offs = torch.arange(S, device=ibase.device)
+    """Dot products (E, K, S²) of the edges' K pixel features (E, K, C) with the S×S
+    region of their target frames whose top-left is ``lo`` (E, 2) - radius."""
+    E = feats.shape[0]
+    offs = torch.arange(S, device=lo.device)
     rx = (lo[:, 0, None] - radius + offs)[:, None, :]  # (E, 1, S) the region's columns
     ry = (lo[:, 1, None] - radius + offs)[:, :, None]  # (E, S, 1) and rows
     region = _gather(fmap, target, _flat_index(fmap, rx, ry).reshape(E, S * S))  # (E, S², C)
     if E == 1:
         # A batch of one takes another kernel, whose sums may differ in the last bit: two
-        # copies keep every edge's products the same whichever edges it is computed with.
-        dots = torch.bmm(feats.expand(2, -1, -1), region.expand(2, -1, -1).transpose(1, 2))[:1]
-    else:
-        dots = torch.bmm(feats, region.transpose(1, 2))  # (E, K, S²)
+        # copies keep every edge's products the same whichever edges it is computed with
+        # (which the region cache relies on).
+        return torch.bmm(feats.expand(2, -1, -1), region.expand(2, -1, -1).transpose(1, 2))[:1]
+    return torch.bmm(feats, region.transpose(1, 2))
+
+
+def _region_window(
+    dots: torch.Tensor,
+    frac: torch.Tensor,
+    ibase: torch.Tensor,
+    lo: torch.Tensor,
+    radius: int,
+) -> torch.Tensor:
+    """Each pixel's (2r+1)² bilinear correlations out of its region's dot products (E, K,
+    S²): the pixel's integer coordinates ``ibase`` (E, K, 2) lie within the region whose
+    origin is ``lo`` (E, 2); ``frac`` (E, K, 2) their fractional parts."""
+    E, K, S2 = dots.shape
+    S = math.isqrt(S2)
+    G = 2 * radius + 2
     # Each pixel's grid inside the region: its start (grid start - region start, in
     # [0, spread]) plus the grid's offsets.
     local = ibase - lo[:, None, :]  # (E, K, 2)
@@ -207,6 +319,8 @@ def correlate(
     coords: torch.Tensor,
     radius: int,
     level_coords: CorrLevelCoords = CorrLevelCoords.CENTRED,
+    cache: RegionCache | None = None,
+    keys: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Correlation features (E, L · P² · (2r+1)²) of E edges, ordered (level, patch row,
     patch column, window row = y offset, window column = x offset), the last fastest.
@@ -219,20 +333,33 @@ def correlate(
         coords: (E, P, P, 2) reprojected patch pixels in level-0 (1/4 resolution) pixels.
         level_coords: how those become coordinates on a pooled level
             (:func:`level_coordinates`).
+        cache, keys: a :class:`RegionCache` and the edges' keys (E,) int64 in it: the
+            regions' dot products are reused from the cache's previous call where they can
+            be (the result is the same); inference only.
     """
+    if cache is not None and torch.is_grad_enabled():
+        raise ValueError("the correlation's region cache is for inference (no gradient)")
     E = patch.shape[0]
     M, C, P, _ = patch_feats.shape
     feats_all = patch_feats.reshape(M, C, P * P).permute(0, 2, 1)  # (M, P², C)
+    use_cache = cache is not None and keys is not None
+    if use_cache:
+        cache._begin()
     out = []
     for start in range(0, E, EDGE_CHUNK):
         sl = slice(start, min(start + EDGE_CHUNK, E))
         feats = feats_all[patch[sl]]
         xy = coords[sl].reshape(-1, P * P, 2)
+        chunk_keys = keys[sl] if use_cache else None
         per_level = []
-        for fmap, s in zip(pyramid, levels, strict=True):
+        for level, (fmap, s) in enumerate(zip(pyramid, levels, strict=True)):
             xy_s = level_coordinates(xy, s, level_coords)
-            per_level.append(_level_correlation(fmap, feats, target[sl], xy_s, radius))
+            per_level.append(
+                _level_correlation(fmap, feats, target[sl], xy_s, radius, cache, chunk_keys, level)
+            )
         out.append(torch.stack(per_level, dim=1).reshape(sl.stop - sl.start, -1))
+    if use_cache:
+        cache._commit()
     if not out:
         window = (2 * radius + 1) ** 2
         return patch_feats.new_zeros(0, len(levels) * P * P * window)

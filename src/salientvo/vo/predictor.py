@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
 import torch
 
-from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
+from salientvo.nn.correlation import RegionCache, correlate, feature_pyramid, patch_features
 from salientvo.nn.grid import SALIENTVO_GRID, FeatureGrid
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.precision import Precision, check_precision, network_precision
@@ -87,16 +88,50 @@ class EdgeFeatures:
     context: torch.Tensor  # (n·M, D)
 
 
+#: bits of an edge key (:func:`edge_keys`) for the target frame's id and the patch's index
+#: in its frame; the source frame's id takes the bits above them
+KEY_FRAME_BITS = 26
+KEY_PATCH_BITS = 10
+_KEY_SOURCE_SHIFT = KEY_FRAME_BITS + KEY_PATCH_BITS
+
+
+def edge_keys(request: FlowRequest) -> torch.Tensor | None:
+    """One int64 key per edge of ``request`` that names it across requests (source frame
+    id, the patch's index in its frame, target frame id), for the correlation's
+    :class:`~salientvo.nn.correlation.RegionCache`; None where an id does not fit the
+    key's bits."""
+    ids = torch.tensor(request.frame_ids, dtype=torch.long, device=request.patch.device)
+    if ids.numel() == 0:
+        return None
+    if int(ids.min()) < 0 or int(ids.max()) >= 1 << KEY_FRAME_BITS:
+        return None
+    if request.patches_per_frame > 1 << KEY_PATCH_BITS:
+        return None
+    local = request.patch % request.patches_per_frame
+    source = ids[request.source]
+    return (source << _KEY_SOURCE_SHIFT) | (local << KEY_FRAME_BITS) | ids[request.target]
+
+
+def keys_of_frame(frame_id: int) -> Callable[[torch.Tensor], torch.Tensor]:
+    """Marks the edge keys with ``frame_id`` as their source or target frame."""
+    target_mask = (1 << KEY_FRAME_BITS) - 1
+    return lambda keys: (
+        ((keys >> _KEY_SOURCE_SHIFT) == frame_id) | ((keys & target_mask) == frame_id)
+    )
+
+
 def predict_edges(
     network: SalientVONet,
     features: EdgeFeatures,
     request: FlowRequest,
     stage_seconds: dict[str, float] | None = None,
     head_grad_clip: float | None = None,
+    region_cache: RegionCache | None = None,
 ) -> FlowPrediction:
     """Correlate every edge at its reprojection and run the update operator (adding the
     wall-clock seconds of both to ``stage_seconds``, where given; ``head_grad_clip``: see
-    :class:`~salientvo.nn.update.UpdateOperator`)."""
+    :class:`~salientvo.nn.update.UpdateOperator`; ``region_cache``: reuse the correlation's
+    work from the previous request, inference only)."""
     config = network.config
     tic = time.perf_counter()
     corr = correlate(
@@ -108,6 +143,8 @@ def predict_edges(
         request.coords,
         config.corr_radius,
         config.corr_level_coords,
+        region_cache,
+        edge_keys(request) if region_cache is not None else None,
     )
     toc = time.perf_counter()
     out = network.update(
@@ -158,6 +195,8 @@ class NetworkPredictor:
             num_patches=num_patches, nms_radius=nms_radius, border=network.config.patch_radius
         )
         self.frames: dict[int, _FrameFeatures] = {}
+        #: the correlation's work kept from one request to the next (None: not kept)
+        self.region_cache: RegionCache | None = RegionCache()
         self.last_shortfall = 0
         #: wall-clock seconds of the correlation and of the update operator (CPU timings)
         self.stage_seconds: dict[str, float] = defaultdict(float)
@@ -187,10 +226,16 @@ class NetworkPredictor:
         ctx = patch_features(cmap, frame, centres, 0)[:, :, 0, 0]
         pyramid = [level[0] for level in feature_pyramid(fmap, self.config.corr_levels)]
         self.frames[frame_id] = _FrameFeatures(pyramid=pyramid, patches=pf, context=ctx)
+        self._forget_regions(frame_id)  # an id seen before names new features now
         return centres.cpu()
 
     def drop_frame(self, frame_id: int) -> None:
         self.frames.pop(frame_id, None)
+        self._forget_regions(frame_id)
+
+    def _forget_regions(self, frame_id: int) -> None:
+        if self.region_cache is not None:
+            self.region_cache.discard(keys_of_frame(frame_id))
 
     @torch.no_grad()
     def predict(self, request: FlowRequest) -> FlowPrediction:
@@ -215,7 +260,13 @@ class NetworkPredictor:
             context=torch.cat([f.context for f in frames]),
         )
         with network_precision(self.precision, device):
-            out = predict_edges(self.network, features, request, self.stage_seconds)
+            out = predict_edges(
+                self.network,
+                features,
+                request,
+                self.stage_seconds,
+                region_cache=self.region_cache,
+            )
         return FlowPrediction(
             delta=out.delta.float().cpu(),
             weight=out.weight.float().cpu(),
