@@ -83,9 +83,16 @@ SPREAD_BUCKETS = (0, 1, 2, 3, 4, 6, 8, 12, 16)
 
 @dataclass(frozen=True)
 class _CachedRegions:
-    keys: torch.Tensor  # (n,) sorted edge keys
+    keys: torch.Tensor  # (n,) edge keys
     lo: torch.Tensor  # (n, 2) each region's origin (its patch pixels' minimum)
     dots: torch.Tensor  # (n, K, S²) integer-grid dot products over the region
+
+
+@dataclass(frozen=True)
+class _SortedRegions:
+    regions: _CachedRegions
+    sorted_keys: torch.Tensor  # (n,) the keys in increasing order
+    rows: torch.Tensor  # (n,) the row of ``regions`` each sorted key names
 
 
 class RegionCache:
@@ -102,7 +109,7 @@ class RegionCache:
     """
 
     def __init__(self) -> None:
-        self._entries: dict[tuple[int, int], _CachedRegions] = {}
+        self._entries: dict[tuple[int, int], _SortedRegions] = {}
         self._next: dict[tuple[int, int], list[_CachedRegions]] | None = None
         #: edges (summed over levels) whose dot products were reused / computed, all calls
         self.reused = 0
@@ -111,8 +118,12 @@ class RegionCache:
     def discard(self, stale: Callable[[torch.Tensor], torch.Tensor]) -> None:
         """Drop the entries whose keys ``stale`` (keys (n,) → (n,) bool) marks."""
         for name, entry in list(self._entries.items()):
-            keep = ~stale(entry.keys)
-            self._entries[name] = _CachedRegions(entry.keys[keep], entry.lo[keep], entry.dots[keep])
+            old = entry.regions
+            drop = stale(old.keys)
+            if bool(drop.any()):
+                keep = ~drop
+                kept = _CachedRegions(old.keys[keep], old.lo[keep], old.dots[keep])
+                self._entries[name] = _sorted(kept)
 
     def _begin(self) -> None:
         self._next = {}
@@ -121,11 +132,15 @@ class RegionCache:
         assert self._next is not None
         entries = {}
         for name, parts in self._next.items():
-            keys = torch.cat([part.keys for part in parts])
-            order = torch.argsort(keys)
-            lo = torch.cat([part.lo for part in parts])
-            dots = torch.cat([part.dots for part in parts])
-            entries[name] = _CachedRegions(keys[order], lo[order], dots[order])
+            if len(parts) == 1:
+                regions = parts[0]
+            else:
+                regions = _CachedRegions(
+                    torch.cat([part.keys for part in parts]),
+                    torch.cat([part.lo for part in parts]),
+                    torch.cat([part.dots for part in parts]),
+                )
+            entries[name] = _sorted(regions)
         self._entries = entries
         self._next = None
 
@@ -142,13 +157,16 @@ class RegionCache:
         assert self._next is not None
         E = keys.shape[0]
         hit = torch.zeros(E, dtype=torch.bool, device=keys.device)
-        old = self._entries.get(name)
-        if old is not None and old.keys.numel():
-            at = torch.searchsorted(old.keys, keys).clamp(max=old.keys.numel() - 1)
-            hit = (old.keys[at] == keys) & (old.lo[at] == lo).all(dim=1)
+        entry = self._entries.get(name)
+        if entry is not None and entry.sorted_keys.numel():
+            n = entry.sorted_keys.numel()
+            at = torch.searchsorted(entry.sorted_keys, keys).clamp(max=n - 1)
+            row = entry.rows[at]
+            old = entry.regions
+            hit = (old.keys[row] == keys) & (old.lo[row] == lo).all(dim=1)
         n_hit = int(hit.sum())
         if E and n_hit == E:
-            dots = old.dots[at]
+            dots = old.dots[row]
         else:
             fresh = compute(~hit)
             if n_hit == 0:
@@ -156,11 +174,16 @@ class RegionCache:
             else:
                 dots = fresh.new_empty(E, *fresh.shape[1:])
                 dots[~hit] = fresh
-                dots[hit] = old.dots[at[hit]].to(fresh.dtype)
+                dots[hit] = old.dots[row[hit]].to(fresh.dtype)
         self.reused += n_hit
         self.computed += E - n_hit
         self._next.setdefault(name, []).append(_CachedRegions(keys, lo, dots))
         return dots
+
+
+def _sorted(regions: _CachedRegions) -> _SortedRegions:
+    order = torch.argsort(regions.keys)
+    return _SortedRegions(regions, regions.keys[order], order)
 
 
 def _bilinear_window(dots: torch.Tensor, frac: torch.Tensor, radius: int) -> torch.Tensor:

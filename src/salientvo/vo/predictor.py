@@ -197,6 +197,7 @@ class NetworkPredictor:
         self.frames: dict[int, _FrameFeatures] = {}
         #: the correlation's work kept from one request to the next (None: not kept)
         self.region_cache: RegionCache | None = RegionCache()
+        self._last_frame_id = -1
         self.last_shortfall = 0
         #: wall-clock seconds of the correlation and of the update operator (CPU timings)
         self.stage_seconds: dict[str, float] = defaultdict(float)
@@ -226,16 +227,16 @@ class NetworkPredictor:
         ctx = patch_features(cmap, frame, centres, 0)[:, :, 0, 0]
         pyramid = [level[0] for level in feature_pyramid(fmap, self.config.corr_levels)]
         self.frames[frame_id] = _FrameFeatures(pyramid=pyramid, patches=pf, context=ctx)
-        self._forget_regions(frame_id)  # an id seen before names new features now
+        if frame_id <= self._last_frame_id and self.region_cache is not None:
+            # An id seen before names new features now (a predictor serving a second
+            # sequence): its cached regions are stale. A dropped frame's entries need no
+            # discarding: no request can name it until it is added again.
+            self.region_cache.discard(keys_of_frame(frame_id))
+        self._last_frame_id = max(self._last_frame_id, frame_id)
         return centres.cpu()
 
     def drop_frame(self, frame_id: int) -> None:
         self.frames.pop(frame_id, None)
-        self._forget_regions(frame_id)
-
-    def _forget_regions(self, frame_id: int) -> None:
-        if self.region_cache is not None:
-            self.region_cache.discard(keys_of_frame(frame_id))
 
     @torch.no_grad()
     def predict(self, request: FlowRequest) -> FlowPrediction:
