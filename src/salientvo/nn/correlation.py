@@ -102,10 +102,11 @@ class RegionCache:
 
     Edges are named by caller-given int64 keys, one per edge, that must stand for the same
     patch features and target frame features for as long as an entry with that key is
-    kept: the caller discards the entries of a frame whose features it drops or replaces
-    (:meth:`discard`). At the next call an edge with the same key, level, region size and
-    origin reuses its dot products (the same numbers the gather and product would give);
-    every other edge computes them. A call keeps only its own edges' entries.
+    kept: the caller discards the entries of a frame whose features it replaces
+    (:meth:`discard`; those of a frame it drops cannot be asked for until it comes
+    again). At the next call an edge with the same key, level, region size and origin
+    reuses its dot products (the same numbers the gather and product would give); every
+    other edge computes them. A call keeps only its own edges' entries.
     """
 
     def __init__(self) -> None:
