@@ -107,8 +107,9 @@ def test_weights_from_a_file(sequence, tmp_path):
     assert len(Trajectory.load_tum(tmp_path / "t.txt")) == 12
 
 
-def _many_frames(sequence: Path, folder: Path, count: int = 200) -> Path:
-    """Many copies of the frames, so that a run is still going when it is stopped."""
+def _many_frames(sequence: Path, folder: Path, count: int = 2000) -> Path:
+    """Many copies of the frames, so that a run is still going when it is stopped (a run
+    of 200 copies once ended before the signal reached it)."""
     folder.mkdir()
     for k in range(count):
         os.link(sequence / "image_left" / f"{k % FRAMES:06d}_left.png", folder / f"{k:06d}.png")
