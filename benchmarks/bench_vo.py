@@ -85,6 +85,8 @@ class TrackTiming:
     #: (N,) milliseconds of each frame's track(): wall clock, and the process's CPU time
     frame_ms: np.ndarray
     frame_cpu_ms: np.ndarray
+    #: share of the correlation's region products the region cache reused (0: none or off)
+    region_reuse: float = 0.0
 
 
 def track_images(
@@ -97,10 +99,11 @@ def track_images(
     device: str = "cpu",
     static_flow: float | None = 0.0,
     weights: Path | None = None,
+    region_cache: bool = True,
 ) -> TrackTiming:
     """Track ``images`` (3, H, W) with ``weights`` (None: the preset's default network);
     ``static_flow`` None keeps the preset's static-start probe (0: off, every frame a full
-    update)."""
+    update); ``region_cache`` False switches the correlation's region cache off."""
     config = replace(PRESETS[preset], seed=0)
     if static_flow is not None:
         config = replace(config, static_flow=static_flow)
@@ -112,6 +115,8 @@ def track_images(
         precision=precision,
     )
     vo = setup.odometry
+    if not region_cache:
+        vo.predictor.region_cache = None
     synchronise = torch.cuda.synchronize if device.startswith("cuda") else lambda: None
     synchronise()
     wall, cpu = [], []
@@ -135,7 +140,14 @@ def track_images(
         T_world_cam=vo.finish().T_world_cam.data,
         frame_ms=1000 * np.asarray(wall),
         frame_cpu_ms=1000 * np.asarray(cpu),
+        region_reuse=_region_reuse(getattr(vo.predictor, "region_cache", None)),
     )
+
+
+def _region_reuse(cache) -> float:
+    if cache is None or cache.reused + cache.computed == 0:
+        return 0.0
+    return cache.reused / (cache.reused + cache.computed)
 
 
 def track(

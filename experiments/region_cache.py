@@ -31,26 +31,6 @@ from salientvo.nn.config import CPU_NETWORK
 from salientvo.nn.network import load_weights
 
 
-def run(images, stamps, K, keep_cache: bool):
-    """One tracking run; the region cache kept or switched off."""
-    build = bench_vo.build_odometry
-    built = []
-
-    def building(*args, **kwargs):
-        setup = build(*args, **kwargs)
-        if not keep_cache:
-            setup.odometry.predictor.region_cache = None
-        built.append(setup)
-        return setup
-
-    bench_vo.build_odometry = building
-    try:
-        timing = bench_vo.track_images(images, stamps, K, "cpu", static_flow=None)
-    finally:
-        bench_vo.build_odometry = build
-    return timing, built[0].odometry.predictor.region_cache
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", nargs="+", default=["auto", "none"])
@@ -72,12 +52,14 @@ def main() -> None:
             share = 0.0
             for _ in range(args.repeats):
                 for keep in (True, False):
-                    timing, cache = run(images, stamps, K, keep)
+                    timing = bench_vo.track_images(
+                        images, stamps, K, "cpu", static_flow=None, region_cache=keep
+                    )
                     fps[keep].append(timing.frames_per_second)
                     corr[keep].append(timing.stage_ms["correlation"])
                     poses.setdefault(keep, timing.T_world_cam)
-                    if cache is not None and cache.reused + cache.computed:
-                        share = cache.reused / (cache.reused + cache.computed)
+                    if keep:
+                        share = timing.region_reuse
             f_on, f_off = np.median(fps[True]), np.median(fps[False])
             c_on, c_off = np.median(corr[True]), np.median(corr[False])
             same = torch.equal(poses[True], poses[False])
