@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from salientvo.nn.config import CorrLevelCoords
+from salientvo.nn.pool import avg_pool2d
 
 #: edges processed at once (bounds the memory of the gathered features)
 EDGE_CHUNK = 2048
@@ -40,7 +41,7 @@ def feature_pyramid(fmap: torch.Tensor, levels: tuple[int, ...]) -> list[torch.T
     channels-last with a zero border, (N, H/s + 2, W/s + 2, C) contiguous, so that gathering
     a pixel's feature vector reads one contiguous row (the correlation is bound by these
     gathers) and a lookup outside the map reads the border."""
-    pooled = [fmap if s == 1 else F.avg_pool2d(fmap, s, stride=s) for s in levels]
+    pooled = [fmap if s == 1 else avg_pool2d(fmap, s, stride=s) for s in levels]
     b = ZERO_BORDER
     return [F.pad(p.permute(0, 2, 3, 1), (0, 0, b, b, b, b)).contiguous() for p in pooled]
 

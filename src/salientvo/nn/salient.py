@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from salientvo.nn.pool import avg_pool2d
+
 #: ε of the channel ratio β
 BETA_EPS = 1e-6
 #: headroom (in e-folds) kept above the smallest normal number by the box-sum path of α
@@ -76,7 +78,7 @@ def _local_softmax(Fp: torch.Tensor) -> torch.Tensor:
     if bool((peak <= box_sum_limit(Fp.dtype)).all()):
         e = torch.exp(Fp - peak)
         # Zero padding: neighbours outside the map add nothing.
-        box = F.avg_pool2d(e, 3, stride=1, padding=1, count_include_pad=True) * 9.0
+        box = avg_pool2d(e, 3, stride=1, padding=1) * 9.0
         return e / box
     padded = F.pad(Fp, (1, 1, 1, 1), value=float("-inf"))
     # 3×3 neighbourhoods (B, C, 9, H, W); -inf outside the map adds nothing to the sum.
