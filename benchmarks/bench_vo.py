@@ -52,6 +52,7 @@ from salientvo.data.tartanair import read_tartanair
 from salientvo.data.transform import FrameSize
 from salientvo.models import shipped_weights
 from salientvo.nn.config import CPU_NETWORK
+from salientvo.nn.correlation import RegionCache
 from salientvo.nn.network import load_weights
 from salientvo.nn.precision import Precision
 from salientvo.vo.config import PRESETS
@@ -144,7 +145,7 @@ def track_images(
     )
 
 
-def _region_reuse(cache) -> float:
+def _region_reuse(cache: RegionCache | None) -> float:
     if cache is None or cache.reused + cache.computed == 0:
         return 0.0
     return cache.reused / (cache.reused + cache.computed)
