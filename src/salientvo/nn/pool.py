@@ -1,9 +1,10 @@
 """Average pooling through PyTorch's channels-last kernel.
 
-On CPUs, torch 2.13's ``avg_pool2d`` of a contiguous (N, C, H, W) map is 5-25× slower than
+On CPUs, torch 2.13's ``avg_pool2d`` of a contiguous (N, C, H, W) map is 7-11× slower than
 the same pooling of the map in channels-last layout (a 3×3 box at stride 1 over a 64-channel
-60×80 map: about 8 ms against 0.3 ms on one core), and the two give the same values and
-gradients bit for bit (tests/nn/test_pool.py). The layout change costs one copy.
+60×80 map: 3.6 ms against 0.33 ms on one core; docs/experiments/channels-last.md), and the
+two give the same values and gradients bit for bit (tests/nn/test_pool.py). The layout
+change costs one copy.
 """
 
 from __future__ import annotations
