@@ -4,6 +4,7 @@ and the two real sequences with bars, at the model's resolution.
     python experiments/weights_ate.py WEIGHTS [WEIGHTS ...] [--trials 1]
         [--tuning DIR] [--out out/weights_ate] [--patch-lifetime N] [--image-margin PX]
         [--translation-damping D] [--preset cpu|paper] [--patches-per-frame M]
+        [--edge-ratio R]
 
 ``shipped`` names the shipped model. Per weights: the mean ATE (Sim(3), `salientvo eval`'s
 code, the CPU preset) over ``--trials`` trials on each sequence of the tuning set
@@ -11,7 +12,8 @@ code, the CPU preset) over ``--trials`` trials on each sequence of the tuning se
 tartanair_hospital_p000 (320×240) and kitti_odometry_06_first51 (612×184); printed: a table
 of the tuning set's geometric-mean ATE and the real sequences' ATE. ``--preset`` picks the
 preset (default cpu); ``--patches-per-frame``, ``--patch-lifetime``, ``--image-margin`` and
-``--translation-damping`` override the preset's
+``--translation-damping`` override the preset's, ``--edge-ratio`` adds the salient
+selection's edge test (docs/experiments/aperture.md)
 (docs/experiments/hidden-edges.md, docs/experiments/motion-model.md).
 """
 
@@ -53,6 +55,7 @@ def main() -> None:
     parser.add_argument("--translation-damping", type=float, default=None)
     parser.add_argument("--preset", default="cpu")
     parser.add_argument("--patches-per-frame", type=int, default=None)
+    parser.add_argument("--edge-ratio", type=float, default=None)
     args = parser.parse_args()
     graph = {
         "preset": args.preset,
@@ -60,6 +63,7 @@ def main() -> None:
         "patch_lifetime": args.patch_lifetime,
         "image_margin_px": args.image_margin,
         "translation_damping": args.translation_damping,
+        "edge_ratio": args.edge_ratio,
     }
     tuning = tuning_sequences(args.tuning)
     print("| weights | tuning set, geometric mean m | hospital m | KITTI 06 m |")

@@ -6,6 +6,7 @@ import torch
 from salientvo.nn.salient import (
     SalientConfig,
     box_sum_limit,
+    image_edges,
     salient_scores,
     select_mixed,
     select_random,
@@ -143,3 +144,63 @@ def test_both_ways_of_computing_alpha_match_the_definition(peak):
     torch.testing.assert_close(
         salient_scores(F).double(), _reference_scores(F), rtol=1e-5, atol=1e-7
     )
+
+
+def _image(height: int, width: int) -> torch.Tensor:
+    return torch.zeros(1, 3, height, width, dtype=torch.uint8)
+
+
+def test_image_edges_marks_a_straight_edge_not_a_corner_nor_a_flat_area():
+    image = _image(48, 48)
+    image[:, :, 24:, :] = 255  # a horizontal edge across the whole image
+    image[:, :, :12, 36:] = 255  # and a bright square whose corner is at (36, 12)
+    edges = image_edges(image, stride=4, footprint=3, ratio=10.0)[0]
+    assert edges.shape == (12, 12)
+    assert bool(edges[6, 2]) and bool(edges[5, 6])  # on the horizontal line
+    assert not bool(edges[2, 9])  # the corner of the square: both gradients
+    assert not bool(edges[1, 1])  # flat: no gradient at all is no edge
+    # a diagonal edge is an edge too: the test does not depend on the axes
+    diagonal = _image(48, 48)
+    rows, cols = torch.meshgrid(torch.arange(48), torch.arange(48), indexing="ij")
+    diagonal[:, :, rows > cols] = 255
+    assert bool(image_edges(diagonal, 4, 3, 10.0)[0, 6, 6])
+
+
+def test_image_edges_ratio_is_the_eigenvalue_ratio():
+    # f = 255 (k (x − c)(y − c) + m x) with c the centre of feature pixel (2, 2)'s footprint
+    # (image pixels 4..15): central differences are exact for it, Σ gx·gy vanishes over the
+    # footprint, and λ_max / λ_min = 1 + n m² / (k² S) with n = 144 pixels and
+    # S = Σ (y − c)² = 12 · 143: here 5 by the choice of m
+    k, c, n, S = 0.01, 9.5, 144, 12 * 143
+    m = math.sqrt(4 * k * k * S / n)
+    y, x = torch.meshgrid(
+        torch.arange(24, dtype=torch.float64), torch.arange(24, dtype=torch.float64), indexing="ij"
+    )
+    f = 255 * (k * (x - c) * (y - c) + m * x)
+    image = f.expand(1, 3, 24, 24)
+    assert not bool(image_edges(image, 4, 3, 5.5)[0, 2, 2])
+    assert bool(image_edges(image, 4, 3, 4.5)[0, 2, 2])
+    saddle = (255 * k * (x - c) * (y - c)).expand(1, 3, 24, 24)  # λ_max = λ_min
+    assert not bool(image_edges(saddle, 4, 3, 1.5)[0, 2, 2])
+    with pytest.raises(ValueError):
+        image_edges(image, 4, 3, 0.5)
+
+
+def test_edge_candidates_only_fill_in_after_every_other_survivor():
+    F = torch.zeros(1, 4, 20, 20)
+    F[0, 0, 5, 5] = 3.0  # the best peak, on an "edge"
+    F[0, 1, 5, 14] = 2.0
+    F[0, 2, 14, 5] = 1.0
+    config = SalientConfig(num_patches=2, nms_radius=2, cell=2)
+    assert select_salient(F, config).coords[0].tolist() == [[5, 5], [14, 5]]
+    edges = torch.zeros(1, 20, 20, dtype=torch.bool)
+    edges[0, 5, 5] = True
+    chosen = select_salient(F, config, edges).coords[0].tolist()
+    assert chosen == [[14, 5], [5, 14]]
+    # asked for every cell, the edge candidate comes back, after every survivor
+    every = select_salient(F, SalientConfig(num_patches=100, nms_radius=2, cell=2), edges)
+    chosen = every.coords[0].tolist()
+    assert chosen[:2] == [[14, 5], [5, 14]]
+    assert chosen.index([5, 5]) >= int(every.num_salient[0])
+    with pytest.raises(ValueError, match="must match"):
+        select_salient(F, config, edges[:, :10])

@@ -7,8 +7,9 @@ from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
 from salientvo.models import shipped_weights
 from salientvo.nn.config import CPU_NETWORK
-from salientvo.nn.network import load_weights
+from salientvo.nn.network import load_weights, random_network
 from salientvo.nn.precision import Precision
+from salientvo.nn.salient import image_edges
 from salientvo.vo.predictor import FlowRequest, NetworkPredictor
 
 M = 24
@@ -110,3 +111,23 @@ def test_the_region_cache_leaves_the_trajectory_bit_identical(tmp_path):
     assert torch.equal(trajectories[0], trajectories[1])
     cache = caches[0]
     assert cache.reused > cache.computed > 0  # most edges' regions stay from update to update
+
+
+def test_the_edge_test_keeps_patches_off_straight_image_edges():
+    """With ``edge_ratio`` no selected centre sits where the image is a straight edge, on a
+    frame of white panels with dark lines and a few corners (what the hospital clip has);
+    without it the selection is the paper's."""
+    image = torch.full((3, 96, 128), 230, dtype=torch.uint8)
+    image[:, 30:32, :] = 40  # long horizontal lines
+    image[:, 70:72, :] = 40
+    image[:, :, 60:62] = 40  # one vertical line: four crossings
+    network = random_network(CPU_NETWORK, seed=0)
+    generator = torch.Generator().manual_seed(0)
+    edges = image_edges(image[None], 4, 2 * network.config.patch_radius + 1, 10.0)[0]
+    picks = {}
+    for ratio in (None, 10.0):
+        predictor = NetworkPredictor(network, 8, salient=True, nms_radius=1, edge_ratio=ratio)
+        centres = predictor.add_frame(0, image, generator).long()
+        picks[ratio] = edges[centres[:, 1], centres[:, 0]]
+    assert int(picks[10.0].sum()) == 0
+    assert int(picks[None].sum()) > 0  # a random network's salient patches do sit on lines

@@ -76,6 +76,8 @@ class EvalConfig:
     #: the motion model's damping factors (None: the preset's)
     translation_damping: float | None = None
     rotation_damping: float | None = None
+    #: the salient selection's edge test (None: the preset's)
+    edge_ratio: float | None = None
     #: EuRoC: camera ground truth (T_BS applied) or, as DPVO, the body's
     camera_ground_truth: bool = True
     #: the network's arithmetic
@@ -124,6 +126,7 @@ class EvalConfig:
                 ("patch_lifetime", self.patch_lifetime),
                 ("translation_damping", self.translation_damping),
                 ("rotation_damping", self.rotation_damping),
+                ("edge_ratio", self.edge_ratio),
             )
             if value is not None
         }

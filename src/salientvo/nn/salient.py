@@ -14,6 +14,11 @@ so that the channel ratio β is defined. For each pixel (m, n) and channel h:
 Then: the map is cut into square cells and each cell keeps its best pixel; non-maximum
 suppression keeps a candidate only if no better candidate lies within ``nms_radius``
 feature-map pixels (Chebyshev distance); the ``k`` best survivors are the patch centres.
+Optionally (not in the paper) candidates marked as lying on an image edge
+(:func:`image_edges`: the grey image's structure tensor over the patch's footprint has
+eigenvalues further apart than a ratio, Harris's and Shi-Tomasi's measure) take part in no
+suppression and survive nowhere: such a patch constrains the flow across its line only,
+and the per-axis confidence cannot say so (docs/experiments/aperture.md).
 Where fewer than k survive, the best suppressed candidates fill the set, and
 ``shortfall`` says how many. Ties break deterministically: by raster order (row-major,
 earlier first) everywhere.
@@ -158,22 +163,56 @@ class _Candidates:
     survives: torch.Tensor  # (B, K) bool
 
 
-def _candidates(scores: torch.Tensor, config: SalientConfig) -> _Candidates:
+def image_edges(image: torch.Tensor, stride: int, footprint: int, ratio: float) -> torch.Tensor:
+    """(B, H // stride, W // stride) bool: feature pixels whose ``footprint``×``footprint``
+    neighbourhood (feature pixels) of the image (B, 3, H, W) has a structure tensor with
+    λ_max > ``ratio`` · λ_min (a straight edge; flat areas, with no gradient, are not
+    edges). Feature pixel x covers image pixels [stride·x, stride·x + stride), as the
+    encoder's stride does."""
+    if ratio < 1.0:
+        raise ValueError("the edge ratio must be at least 1")
+    grey = image.float().mean(dim=1, keepdim=True) / 255.0
+    padded = F.pad(grey, (1, 1, 1, 1), mode="replicate")
+    gx = (padded[..., 1:-1, 2:] - padded[..., 1:-1, :-2]) / 2
+    gy = (padded[..., 2:, 1:-1] - padded[..., :-2, 1:-1]) / 2
+    products = torch.cat([gx * gx, gx * gy, gy * gy], dim=1)
+    cells = avg_pool2d(products, stride, stride=stride)
+    a, b, c = avg_pool2d(cells, footprint, stride=1, padding=footprint // 2).unbind(dim=1)
+    half_trace = (a + c) / 2
+    root = torch.sqrt(((a - c) / 2) ** 2 + b * b)
+    large, small = half_trace + root, half_trace - root
+    return (large > ratio * small) & (large > 0)
+
+
+def _candidates(
+    scores: torch.Tensor, config: SalientConfig, edges: torch.Tensor | None = None
+) -> _Candidates:
     index, best = _cell_maxima(scores, config.cell, config.border)
-    survives = _nms(index, best, tuple(scores.shape[1:]), config.nms_radius)
-    return _Candidates(index, best, survives)
+    if edges is None:
+        survives = _nms(index, best, tuple(scores.shape[1:]), config.nms_radius)
+        return _Candidates(index, best, survives)
+    on_edge = torch.gather(edges.flatten(1), 1, index)
+    # an edge candidate suppresses no neighbour and survives nowhere
+    for_nms = torch.where(on_edge, torch.full_like(best, -1.0), best)
+    survives = _nms(index, for_nms, tuple(scores.shape[1:]), config.nms_radius)
+    return _Candidates(index, best, survives & ~on_edge)
 
 
 def _to_xy(index: torch.Tensor, width: int) -> torch.Tensor:
     return torch.stack([index % width, index // width], dim=-1).to(torch.float32)
 
 
-def select_salient(features: torch.Tensor, config: SalientConfig | None = None) -> PatchSelection:
-    """The k most salient patch centres of each feature map (B, C, H, W)."""
+def select_salient(
+    features: torch.Tensor, config: SalientConfig | None = None, edges: torch.Tensor | None = None
+) -> PatchSelection:
+    """The k most salient patch centres of each feature map (B, C, H, W); candidates where
+    ``edges`` (B, H, W) is set come only after every survivor."""
     config = config or SalientConfig()
     scores = salient_scores(features)
     _B, H, W = scores.shape
-    cand = _candidates(scores, config)
+    if edges is not None and edges.shape != scores.shape:
+        raise ValueError(f"edges {tuple(edges.shape)} must match the map {tuple(scores.shape)}")
+    cand = _candidates(scores, config, edges)
     k = config.num_patches
     # Survivors first (by score, then raster order), then the suppressed, then non-candidates.
     rank_key = torch.where(

@@ -56,6 +56,10 @@ class VOConfig:
     lost_frames_to_reset: int = 5
     selection: PatchSelectionMode = PatchSelectionMode.SALIENT
     nms_radius: int = 4
+    #: salient selection only: None selects on the score alone (the paper); a ratio r
+    #: lets patches on a straight image edge (structure tensor λ_max > r·λ_min) fill in
+    #: only after every other survivor (nn.salient.image_edges, docs/experiments/aperture.md)
+    edge_ratio: float | None = None
     #: seed of every random choice (random patches, initial inverse depths)
     seed: int = 0
     ba: BAConfig = field(default_factory=BAConfig)

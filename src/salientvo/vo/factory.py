@@ -65,6 +65,7 @@ def build_odometry(
         salient=config.selection is PatchSelectionMode.SALIENT,
         nms_radius=config.nms_radius,
         precision=precision,
+        edge_ratio=config.edge_ratio,
     )
     return OdometrySetup(
         VisualOdometry(predictor, config, on_final_pose=on_final_pose),

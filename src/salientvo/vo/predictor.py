@@ -24,10 +24,10 @@ from typing import Protocol
 import torch
 
 from salientvo.nn.correlation import RegionCache, correlate, feature_pyramid, patch_features
-from salientvo.nn.grid import SALIENTVO_GRID, FeatureGrid
+from salientvo.nn.grid import FEATURE_STRIDE, SALIENTVO_GRID, FeatureGrid
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.precision import Precision, check_precision, network_precision
-from salientvo.nn.salient import SalientConfig, select_random, select_salient
+from salientvo.nn.salient import SalientConfig, image_edges, select_random, select_salient
 
 
 @dataclass(frozen=True)
@@ -179,6 +179,7 @@ class NetworkPredictor:
         salient: bool,
         nms_radius: int,
         precision: Precision = Precision.FLOAT32,
+        edge_ratio: float | None = None,
     ) -> None:
         self.network = network.eval()
         self.device = next(network.parameters()).device
@@ -192,8 +193,12 @@ class NetworkPredictor:
         self.num_patches = num_patches
         self.salient = salient
         self.salient_config = SalientConfig(
-            num_patches=num_patches, nms_radius=nms_radius, border=network.config.patch_radius
+            num_patches=num_patches,
+            nms_radius=nms_radius,
+            border=network.config.patch_radius,
         )
+        #: the salient selection's edge test (None: none; nn.salient.image_edges)
+        self.edge_ratio = edge_ratio
         self.frames: dict[int, _FrameFeatures] = {}
         #: the correlation's work kept from one request to the next (None: not kept)
         self.region_cache: RegionCache | None = RegionCache()
@@ -211,7 +216,12 @@ class NetworkPredictor:
             encoded = self.network.encode(image[None].to(device))
         fmap, cmap = encoded.matching, encoded.context
         if self.salient:
-            selection = select_salient(fmap.float(), self.salient_config)
+            edges = None
+            if self.edge_ratio is not None:
+                footprint = 2 * self.patch_radius + 1
+                pixels = image[None].to(device)
+                edges = image_edges(pixels, FEATURE_STRIDE, footprint, self.edge_ratio)
+            selection = select_salient(fmap.float(), self.salient_config, edges)
         else:
             selection = select_random(
                 tuple(fmap.shape[:1] + fmap.shape[2:]),
