@@ -28,11 +28,12 @@ from salientvo.cli.runtime import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_TERMINATED,
+    ReceivedSignals,
     Terminated,
     deterministic_cuda,
     input_error,
+    interruptions_raise,
     output_path_problem,
-    sigterm_raises,
 )
 from salientvo.data.colmap import (
     IMAGES_DIR,
@@ -209,6 +210,7 @@ def _track_all(
     intrinsics: torch.Tensor,
     transform: ResizeCrop,
     sinks: list[FrameSink],
+    signals: ReceivedSignals,
 ) -> int:
     count = 0
     with tqdm(total=len(camera), unit="frame", desc="tracking", mininterval=1.0) as bar:
@@ -221,6 +223,7 @@ def _track_all(
             count += 1
             bar.set_postfix_str(result.status.value)
             bar.update()
+            signals.raise_if_received()  # a signal whose exception a finaliser dropped
     return count
 
 
@@ -338,8 +341,8 @@ def main(args: argparse.Namespace) -> int:
         sinks.append(_viewer_sink(viewer, vo, intrinsics))
     tic = time.perf_counter()
     try:
-        with sigterm_raises():
-            count = _track_all(vo, camera, intrinsics, transform, sinks)
+        with interruptions_raise() as signals:
+            count = _track_all(vo, camera, intrinsics, transform, sinks, signals)
     except (InputError, KeyboardInterrupt) as exc:  # Terminated is a KeyboardInterrupt
         writer.close()
         stop = _stop_reason(exc)

@@ -22,6 +22,7 @@ import sys
 import textwrap
 import threading
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -82,8 +83,8 @@ def output_path_problem(path: Path) -> str | None:
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread (see :func:`sigterm_raises`): an interruption,
-    like SIGINT's KeyboardInterrupt."""
+    """SIGTERM, raised in the main thread (see :func:`interruptions_raise`): an
+    interruption, like SIGINT's KeyboardInterrupt."""
 
 
 #: exit statuses of every command: success, bad input or usage (argparse's too), a
@@ -101,22 +102,43 @@ def input_error(command: str, message: str) -> int:
     return EXIT_INPUT
 
 
+@dataclass
+class ReceivedSignals:
+    """The interruption received within :func:`interruptions_raise`, if any."""
+
+    signum: int | None = None
+
+    def raise_if_received(self) -> None:
+        """Raise the interruption again: for a loop to call between its steps, because an
+        exception raised while Python runs a finaliser (a ``__del__``, a weakref callback)
+        is printed and dropped, and the signal with it."""
+        if self.signum == signal.SIGTERM:
+            raise Terminated
+        if self.signum == signal.SIGINT:
+            raise KeyboardInterrupt
+
+
 @contextlib.contextmanager
-def sigterm_raises() -> Iterator[None]:
-    """Within the block, SIGTERM raises :class:`Terminated` (so that finished work can be
-    written) instead of ending the process; the previous handler is restored after."""
+def interruptions_raise() -> Iterator[ReceivedSignals]:
+    """Within the block, SIGINT raises KeyboardInterrupt and SIGTERM :class:`Terminated`
+    (so that finished work can be written) instead of ending the process, and each is
+    recorded in the yielded :class:`ReceivedSignals`; the previous handlers are restored
+    after. Outside the main thread signals cannot be handled: nothing changes there."""
+    received = ReceivedSignals()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield received
         return
 
-    def handler(_signum: int, _frame: object) -> None:
-        raise Terminated
+    def handler(signum: int, _frame: object) -> None:
+        received.signum = signum
+        received.raise_if_received()
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield
+        yield received
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, old in previous.items():
+            signal.signal(signum, old)
 
 
 #: reStructuredText markup of docstrings: ``literal``, :role:`target` and `interpreted`
