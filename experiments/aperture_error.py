@@ -32,24 +32,23 @@ from __future__ import annotations
 
 import argparse
 import itertools
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.ndimage import uniform_filter
 
-from _common import SEQUENCES
-from salientvo.data.datasets import Dataset, find_sequences
+from _common import SEQUENCES, cpu_preset_graph
+from salientvo.data.datasets import find_sequences
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
 from salientvo.eval.config import EvalConfig
 from salientvo.eval.edge_flow import EdgeAudit, audit_edges
 from salientvo.eval.tuning import benchmark_sequences
 from salientvo.nn.grid import FEATURE_STRIDE
-from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
 from salientvo.vo.predictor import feature_grid_of
+from weights_ate import REAL  # the shared clips and the sizes it runs them at
 
 #: edges counted: the residual before the update within this many feature pixels
 REACH_PX = 4.0
@@ -68,6 +67,15 @@ def structure_tensor(image: np.ndarray, window_px: int) -> np.ndarray:
     gy, gx = np.gradient(grey)
     products = (gx * gx, gx * gy, gy * gy)
     return np.stack([uniform_filter(p, size=window_px) for p in products], axis=2)
+
+
+def directions_at(tensor: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`line_direction` of an (H, W, 3) tensor map at the nearest pixels to image
+    points uv (K, 2)."""
+    h, w = tensor.shape[:2]
+    x = np.clip(np.rint(uv[:, 0]).astype(int), 0, w - 1)
+    y = np.clip(np.rint(uv[:, 1]).astype(int), 0, h - 1)
+    return line_direction(tensor[y, x])
 
 
 def line_direction(tensor: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -102,10 +110,7 @@ class ApertureAudit(EdgeAudit):
         if frame not in self.tensors:
             tensor = structure_tensor(self.sequence.image(frame), self.window_px)
             uv = self.feature_grid.feature_to_image(self.centres[frame].double()).numpy()
-            h, w = tensor.shape[:2]
-            x = np.clip(np.rint(uv[:, 0]).astype(int), 0, w - 1)
-            y = np.clip(np.rint(uv[:, 1]).astype(int), 0, h - 1)
-            u, anisotropy, energy = line_direction(tensor[y, x])
+            u, anisotropy, energy = directions_at(tensor, uv)
             self.tensors[frame] = np.concatenate([u, anisotropy[:, None], energy[:, None]], 1)
         return self.tensors[frame][local.numpy()]
 
@@ -167,13 +172,6 @@ def summarise(rows: np.ndarray) -> str:
     return "\n".join(lines) + f"\n(n = {len(rows)} edge updates)"
 
 
-#: the shared clips and the sizes experiments/weights_ate.py runs them at
-REAL = (
-    ("hospital", Dataset.TARTANAIR, "tartanair_hospital_p000", (320, 240)),
-    ("kitti06", Dataset.KITTI, "kitti_odometry_06_first51/sequences/06", (612, 184)),
-)
-
-
 def selected_anisotropy(
     predictor, sequence: ImageSequence, resize: tuple[int, int] | None
 ) -> np.ndarray:
@@ -191,10 +189,7 @@ def selected_anisotropy(
         centres = predictor.add_frame(index, torch.from_numpy(image).permute(2, 0, 1), generator)
         predictor.drop_frame(index)
         uv = grid.feature_to_image(centres.double()).numpy()
-        tensor = structure_tensor(image, window_px)
-        x = np.clip(np.rint(uv[:, 0]).astype(int), 0, image.shape[1] - 1)
-        y = np.clip(np.rint(uv[:, 1]).astype(int), 0, image.shape[0] - 1)
-        _, anisotropy, energy = line_direction(tensor[y, x])
+        _, anisotropy, energy = directions_at(structure_tensor(image, window_px), uv)
         values.append(anisotropy[energy > MIN_GRADIENT_ENERGY])
     return np.concatenate(values)
 
@@ -236,12 +231,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.manual_seed(0)
     sequences = benchmark_sequences(args.root, args.out / "tuning")
-    config = replace(
-        CPU_PRESET,
-        patch_lifetime=args.patch_lifetime,
-        edge_ratio=args.edge_ratio,
-        ba=replace(CPU_PRESET.ba, image_margin_px=args.image_margin),
-    )
+    config = cpu_preset_graph(args.patch_lifetime, args.image_margin, edge_ratio=args.edge_ratio)
     if args.selected_only:
         for weights in args.weights:
             print_selected(weights, args.root, args.out / "tuning", config)

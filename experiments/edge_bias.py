@@ -55,10 +55,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from _common import cpu_preset_graph
 from salientvo.eval.edge_flow import EdgeAudit, audit_edges
 from salientvo.eval.flow import _depth_at
 from salientvo.eval.tuning import benchmark_sequences
-from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.factory import build_odometry
 from salientvo.vo.odometry import VisualOdometry
 
@@ -262,11 +262,7 @@ def main() -> None:
         seed_true_depths()
     torch.manual_seed(0)
     sequences = benchmark_sequences(args.root, args.out / "tuning")
-    config = replace(
-        CPU_PRESET,
-        patch_lifetime=args.patch_lifetime,
-        ba=replace(CPU_PRESET.ba, image_margin_px=args.image_margin),
-    )
+    config = cpu_preset_graph(args.patch_lifetime, args.image_margin)
     for weights in args.weights:
         RECORDS.clear()
         COHERENCE.clear()

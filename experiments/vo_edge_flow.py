@@ -32,11 +32,11 @@ frame; ``true-delta-visibility``: both (true δ, hidden edges at confidence 0).
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
 import torch
 
+from _common import cpu_preset_graph
 from salientvo.eval.edge_flow import INTERVENTIONS, audit_edges
 from salientvo.eval.tuning import benchmark_sequences
 from salientvo.vo.config import CPU_PRESET
@@ -65,11 +65,8 @@ def main() -> None:
         sequences = [s for s in sequences if s.name in set(args.sequences)]
         if not sequences:
             parser.error(f"none of {args.sequences} found")
-    config = replace(
-        CPU_PRESET,
-        updates_per_frame=args.updates_per_frame,
-        patch_lifetime=args.patch_lifetime,
-        ba=replace(CPU_PRESET.ba, image_margin_px=args.image_margin),
+    config = cpu_preset_graph(
+        args.patch_lifetime, args.image_margin, updates_per_frame=args.updates_per_frame
     )
     names = ", ".join(s.name for s in sequences)
     for weights in args.weights:

@@ -193,9 +193,7 @@ class NetworkPredictor:
         self.num_patches = num_patches
         self.salient = salient
         self.salient_config = SalientConfig(
-            num_patches=num_patches,
-            nms_radius=nms_radius,
-            border=network.config.patch_radius,
+            num_patches=num_patches, nms_radius=nms_radius, border=network.config.patch_radius
         )
         #: the salient selection's edge test (None: none; nn.salient.image_edges)
         self.edge_ratio = edge_ratio
@@ -212,14 +210,14 @@ class NetworkPredictor:
         self, frame_id: int, image: torch.Tensor, generator: torch.Generator
     ) -> torch.Tensor:
         device = self.device
+        pixels = image[None].to(device)
         with network_precision(self.precision, device):
-            encoded = self.network.encode(image[None].to(device))
+            encoded = self.network.encode(pixels)
         fmap, cmap = encoded.matching, encoded.context
         if self.salient:
             edges = None
             if self.edge_ratio is not None:
                 footprint = 2 * self.patch_radius + 1
-                pixels = image[None].to(device)
                 edges = image_edges(pixels, FEATURE_STRIDE, footprint, self.edge_ratio)
             selection = select_salient(fmap.float(), self.salient_config, edges)
         else:
