@@ -2,7 +2,7 @@
 
     python benchmarks/bench_vo.py [--frames 200] [--long 0] [--device cpu] [--precision float32]
                                   [--sizes 320x240,640x480] [--presets cpu,paper,dpvo] [--twice]
-                                  [--weights PRESET=FILE ...]
+                                  [--weights PRESET=FILE ...] [--real [--graph JSON]]
 
 For each (preset, resolution), a seeded synthetic sequence (room, walking) is rendered
 once and tracked. Networks: the CPU preset runs the shipped model (its default); the
@@ -26,12 +26,14 @@ EuRoC V1_01; ``../shared/data/sequences``) with the CPU preset and the shipped m
 their native size and at the model's working size (what ``salientvo run`` uses by
 default), frames decoded and undistorted beforehand: frames per second, the median and
 95th percentile of the time per frame (wall clock, and the process's CPU time, which
-another job on the machine disturbs less) and the time per stage.
+another job on the machine disturbs less) and the time per stage. ``--graph JSON``
+replaces fields of the CPU preset there, e.g. ``'{"patch_lifetime": 4, "keyframe_index": 2}'``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import resource
@@ -101,11 +103,13 @@ def track_images(
     static_flow: float | None = 0.0,
     weights: Path | None = None,
     region_cache: bool = True,
+    graph: dict[str, object] | None = None,
 ) -> TrackTiming:
     """Track ``images`` (3, H, W) with ``weights`` (None: the preset's default network);
     ``static_flow`` None keeps the preset's static-start probe (0: off, every frame a full
-    update); ``region_cache`` False switches the correlation's region cache off."""
-    config = replace(PRESETS[preset], seed=0)
+    update); ``region_cache`` False switches the correlation's region cache off; ``graph``
+    replaces fields of the preset."""
+    config = replace(PRESETS[preset], seed=0, **(graph or {}))
     if static_flow is not None:
         config = replace(config, static_flow=static_flow)
     setup = build_odometry(
@@ -188,8 +192,9 @@ def _real_frames(
     return images, K, transform.output_size(w, h)
 
 
-def real_table(precision: Precision, device: str) -> None:
-    """The shared real sequences at native and working size, CPU preset, shipped model."""
+def real_table(precision: Precision, device: str, graph: dict[str, object]) -> None:
+    """The shared real sequences at native and working size, CPU preset (with ``graph``'s
+    fields replaced), shipped model."""
     from _common import SEQUENCES
 
     training_size = load_weights(shipped_weights(CPU_NETWORK)).training_size
@@ -204,7 +209,14 @@ def real_table(precision: Precision, device: str) -> None:
             images, K, size = _real_frames(seq, choice, training_size)
             stamps = [float(t) for t in seq.timestamps]
             timing = track_images(
-                images, stamps, K, "cpu", precision=precision, device=device, static_flow=None
+                images,
+                stamps,
+                K,
+                "cpu",
+                precision=precision,
+                device=device,
+                static_flow=None,
+                graph=graph,
             )
             wall, cpu = timing.frame_ms, timing.frame_cpu_ms
             p50, p95 = np.percentile(wall, 50), np.percentile(wall, 95)
@@ -280,6 +292,13 @@ def main() -> None:
     parser.add_argument(
         "--real", action="store_true", help="the shared real sequences instead (see above)"
     )
+    parser.add_argument(
+        "--graph",
+        type=json.loads,
+        default={},
+        help='with --real: CPU preset fields to replace, e.g. \'{"patch_lifetime": 4, '
+        '"keyframe_index": 2}\'',
+    )
     args = parser.parse_args()
     tune_allocator()
     deterministic_cuda(args.device)
@@ -292,7 +311,9 @@ def main() -> None:
     )
     print(f"torch {torch.__version__}, {device_name}, {precision.value}")
     if args.real:
-        real_table(precision, args.device)
+        if args.graph:
+            print(f"CPU preset with {args.graph}")
+        real_table(precision, args.device, args.graph)
         return
     presets = args.presets.split(",")
     for preset in presets:

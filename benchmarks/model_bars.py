@@ -9,9 +9,9 @@
 Every figure is an ATE RMSE after Sim(3) alignment (the evaluation code of `salientvo eval`).
 
     python benchmarks/model_bars.py [--weights FILE] [--trials N] [--out DIR]
-        [--patch-lifetime N] [--image-margin PX]
+        [--patch-lifetime N] [--keyframe-index K] [--image-margin PX]
 
-(the last two replace the CPU preset's settings, as in `salientvo eval`)
+(the last three replace the CPU preset's settings, as in `salientvo eval`)
 """
 
 from __future__ import annotations
@@ -60,9 +60,14 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("out/model_bars"))
     parser.add_argument("--patch-lifetime", type=int, default=None)
+    parser.add_argument("--keyframe-index", type=int, default=None)
     parser.add_argument("--image-margin", type=float, default=None)
     args = parser.parse_args()
-    graph = {"patch_lifetime": args.patch_lifetime, "image_margin_px": args.image_margin}
+    graph = {
+        "patch_lifetime": args.patch_lifetime,
+        "keyframe_index": args.keyframe_index,
+        "image_margin_px": args.image_margin,
+    }
     rows = []
     for name, dataset, folder, size, bar in REAL:
         root = SEQUENCES / folder

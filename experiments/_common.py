@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from salientvo.vo.config import CPU_PRESET, VOConfig
+from salientvo.vo.config import CPU_PRESET, KEYFRAME_LINK_SPAN, VOConfig
 
 #: the shared data beside the repository (see ../shared/data/README.md); never copied in
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -21,7 +21,12 @@ SEQUENCES = SHARED_DATA / "sequences"
 
 def cpu_preset_graph(patch_lifetime: int, image_margin_px: float, **fields) -> VOConfig:
     """The CPU preset with this patch lifetime and BA image margin (and any other fields):
-    the graph the edge audits run on."""
+    the graph the edge audits run on. A lifetime too short for the preset's keyframe index
+    gets the largest index it allows (docs/experiments/keyframe-connectivity.md; the audits
+    recorded before that rule ran lifetime 3 with the preset's index 4)."""
+    fields.setdefault(
+        "keyframe_index", min(CPU_PRESET.keyframe_index, patch_lifetime - KEYFRAME_LINK_SPAN)
+    )
     return replace(
         CPU_PRESET,
         patch_lifetime=patch_lifetime,

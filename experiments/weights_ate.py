@@ -2,8 +2,8 @@
 and the two real sequences with bars, at the model's resolution.
 
     python experiments/weights_ate.py WEIGHTS [WEIGHTS ...] [--trials 1]
-        [--tuning DIR] [--out out/weights_ate] [--patch-lifetime N] [--image-margin PX]
-        [--translation-damping D] [--preset cpu|paper] [--patches-per-frame M]
+        [--tuning DIR] [--out out/weights_ate] [--patch-lifetime N] [--keyframe-index K]
+        [--image-margin PX] [--translation-damping D] [--preset cpu|paper] [--patches-per-frame M]
         [--edge-ratio R]
 
 ``shipped`` names the shipped model. Per weights: the mean ATE (Sim(3), `salientvo eval`'s
@@ -11,9 +11,9 @@ code, the CPU preset) over ``--trials`` trials on each sequence of the tuning se
 (experiments/_common.py; rendered into ``--tuning`` unless it is there) and on
 tartanair_hospital_p000 (320×240) and kitti_odometry_06_first51 (612×184); printed: a table
 of the tuning set's geometric-mean ATE and the real sequences' ATE. ``--preset`` picks the
-preset (default cpu); ``--patches-per-frame``, ``--patch-lifetime``, ``--image-margin`` and
-``--translation-damping`` override the preset's, ``--edge-ratio`` adds the salient
-selection's edge test (docs/experiments/aperture.md)
+preset (default cpu); ``--patches-per-frame``, ``--patch-lifetime``, ``--keyframe-index``,
+``--image-margin`` and ``--translation-damping`` override the preset's, ``--edge-ratio``
+adds the salient selection's edge test (docs/experiments/aperture.md)
 (docs/experiments/hidden-edges.md, docs/experiments/motion-model.md).
 """
 
@@ -51,6 +51,7 @@ def main() -> None:
     parser.add_argument("--tuning", type=Path, default=Path("out/tuning"))
     parser.add_argument("--out", type=Path, default=Path("out/weights_ate"))
     parser.add_argument("--patch-lifetime", type=int, default=None)
+    parser.add_argument("--keyframe-index", type=int, default=None)
     parser.add_argument("--image-margin", type=float, default=None)
     parser.add_argument("--translation-damping", type=float, default=None)
     parser.add_argument("--preset", default="cpu")
@@ -61,6 +62,7 @@ def main() -> None:
         "preset": args.preset,
         "patches_per_frame": args.patches_per_frame,
         "patch_lifetime": args.patch_lifetime,
+        "keyframe_index": args.keyframe_index,
         "image_margin_px": args.image_margin,
         "translation_damping": args.translation_damping,
         "edge_ratio": args.edge_ratio,

@@ -145,15 +145,20 @@ def test_a_precision_or_device_the_machine_lacks_is_one_clear_error(tmp_path, ca
 def test_graph_settings_are_saved_with_the_run_and_a_bad_one_is_one_clear_error(tmp_path, capsys):
     seq = write_tum_sequence(tmp_path / "rgbd_dataset_freiburg1_xyz")
     out = tmp_path / "results"
-    extra = ("--method", "constant-pose", "--patch-lifetime", "3", "--image-margin", "0")
-    assert main(eval_args("tum", seq, out, *extra)) == 0
+    graph = ("--patch-lifetime", "3", "--keyframe-index", "1", "--image-margin", "0")
+    assert main(eval_args("tum", seq, out, "--method", "constant-pose", *graph)) == 0
     saved = json.loads((out / "eval_config.json").read_text())
-    assert (saved["patch_lifetime"], saved["image_margin_px"]) == (3, 0.0)
+    assert (saved["patch_lifetime"], saved["keyframe_index"], saved["image_margin_px"]) == (
+        3,
+        1,
+        0.0,
+    )
     bad = tmp_path / "bad"
-    assert main(eval_args("tum", seq, bad, "--patch-lifetime", "0")) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("salientvo eval: error: ") and "patch_lifetime" in err, err
-    assert "Traceback" not in err and not bad.exists()
+    for wrong in (("--patch-lifetime", "0"), ("--patch-lifetime", "3")):  # the preset's index: 4
+        assert main(eval_args("tum", seq, bad, *wrong)) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("salientvo eval: error: ") and "patch_lifetime" in err, err
+        assert "Traceback" not in err and not bad.exists()
 
 
 def test_the_frame_size_policy_is_saved_and_cannot_override_a_split(tmp_path, capsys):

@@ -168,11 +168,19 @@ def test_results_of_another_resolved_preset_are_not_resumed(tmp_path):
 
 
 def test_graph_overrides_reach_the_odometry_and_bad_ones_are_refused():
-    vo = EvalConfig(patch_lifetime=3, image_margin_px=0.0).vo_config(trial=2)
-    assert (vo.patch_lifetime, vo.ba.image_margin_px, vo.seed) == (3, 0.0, 2)
+    vo = EvalConfig(patch_lifetime=3, keyframe_index=1, image_margin_px=0.0).vo_config(trial=2)
+    assert (vo.patch_lifetime, vo.keyframe_index, vo.ba.image_margin_px, vo.seed) == (3, 1, 0.0, 2)
     default = EvalConfig().vo_config()
-    assert default == replace(vo, patch_lifetime=default.patch_lifetime, ba=default.ba, seed=0)
+    assert default == replace(
+        vo,
+        patch_lifetime=default.patch_lifetime,
+        keyframe_index=default.keyframe_index,
+        ba=default.ba,
+        seed=0,
+    )
     with pytest.raises(ValueError, match="patch_lifetime"):
         EvalConfig(patch_lifetime=0)
+    with pytest.raises(ValueError, match="at least keyframe_index"):
+        EvalConfig(patch_lifetime=3)  # the CPU preset's keyframe index is 4
     with pytest.raises(ValueError, match="image_margin"):
         EvalConfig(image_margin_px=-1.0)

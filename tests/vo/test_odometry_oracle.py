@@ -68,6 +68,20 @@ def test_recovers_synthetic_trajectories(tmp_path, scene, kind, effects):
     assert len(vo.graph) <= CPU_PRESET.removal_window + CPU_PRESET.keyframe_index + 2
 
 
+def test_a_short_lifetime_graph_recovers_a_trajectory_with_its_keyframe_index(tmp_path):
+    # Lifetime 4 with the preset's keyframe index (4) leaves the newest frames without edges
+    # to the last kept frame while the keyframe test removes frame after frame (4 % of the
+    # path on this sequence, docs/experiments/keyframe-connectivity.md); with keyframe
+    # index 2 the graph stays linked and the geometry is as exact as the preset's.
+    seq = render(tmp_path, SceneFamily.CORRIDOR, MotionKind.FORWARD)
+    config = replace(CPU_PRESET, patch_lifetime=4, keyframe_index=2)
+    _, results, traj = run(seq, config)
+    ate = absolute_trajectory_error(seq.ground_truth, traj, "sim3").translation.rmse
+    length = seq.ground_truth.path_length()
+    assert ate < ATE_FRACTION * length, f"ATE {ate:.4f} m over {length:.1f} m"
+    assert results[-1].status is TrackingStatus.TRACKING
+
+
 def test_a_static_start_waits_for_motion(tmp_path):
     moving = render(tmp_path, SceneFamily.ROOM, MotionKind.WALK)
     still = 10

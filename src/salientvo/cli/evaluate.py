@@ -84,7 +84,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--patch-lifetime",
         type=int,
         default=None,
-        help="frames a patch gets edges to (default: the preset's)",
+        help="frames a patch gets edges to (default: the preset's; at least the keyframe "
+        "index + 2)",
+    )
+    p.add_argument(
+        "--keyframe-index",
+        type=int,
+        default=None,
+        help="the keyframe test's frame, this many frames behind the newest (default: the "
+        "preset's)",
     )
     p.add_argument(
         "--image-margin",
@@ -165,6 +173,7 @@ def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> Eva
         "method": Method(args.method),
         "dataset": args.dataset,
         "patch_lifetime": args.patch_lifetime,
+        "keyframe_index": args.keyframe_index,
         "image_margin_px": args.image_margin,
     }
     if split is None:

@@ -70,8 +70,10 @@ class EvalConfig:
     #: patch selection at inference (None: the preset's)
     selection: PatchSelectionMode | None = None
     removal_window: int | None = None
-    #: frames a patch gets edges to, and the BA's image margin (None: the preset's)
+    #: frames a patch gets edges to, the keyframe test's frame (positions behind the
+    #: newest), and the BA's image margin (None: the preset's)
     patch_lifetime: int | None = None
+    keyframe_index: int | None = None
     image_margin_px: float | None = None
     #: the motion model's damping factors (None: the preset's)
     translation_damping: float | None = None
@@ -124,6 +126,7 @@ class EvalConfig:
                 ("selection", self.selection),
                 ("removal_window", self.removal_window),
                 ("patch_lifetime", self.patch_lifetime),
+                ("keyframe_index", self.keyframe_index),
                 ("translation_damping", self.translation_damping),
                 ("rotation_damping", self.rotation_damping),
                 ("edge_ratio", self.edge_ratio),

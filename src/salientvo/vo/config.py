@@ -17,6 +17,15 @@ class PatchSelectionMode(StrEnum):
     RANDOM = "random"
 
 
+#: The frame the keyframe test removes sits ``keyframe_index`` positions behind the newest,
+#: the last kept frame before it one more. While frames are removed one after another,
+#: only the newest frame's own edges can link the graph's recent part to that kept frame,
+#: so a patch's edges must reach ``keyframe_index + 1`` positions back: a lifetime of
+#: ``keyframe_index + 2`` frames, its own included
+#: (docs/experiments/keyframe-connectivity.md).
+KEYFRAME_LINK_SPAN = 2
+
+
 @dataclass(frozen=True)
 class VOConfig:
     patches_per_frame: int = 96
@@ -83,6 +92,14 @@ class VOConfig:
         if self.keyframe_index >= self.optimization_window:
             # a removed keyframe must be a frame whose pose is still being optimised
             raise ValueError("keyframe_index must be below optimization_window")
+        if self.patch_lifetime < self.keyframe_index + KEYFRAME_LINK_SPAN:
+            raise ValueError(
+                f"patch_lifetime ({self.patch_lifetime}) must be at least keyframe_index + "
+                f"{KEYFRAME_LINK_SPAN} ({self.keyframe_index + KEYFRAME_LINK_SPAN}): with a "
+                "shorter one, frames removed one after another by the keyframe test leave "
+                "the newest frames without edges to the last kept frame, and their poses "
+                "and scale drift free of the rest of the graph"
+            )
 
 
 #: the paper's evaluation settings (96 patches, NMS radius 4, removal window 18) on
