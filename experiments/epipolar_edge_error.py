@@ -1,0 +1,159 @@
+"""How far off the epipolar line the network's targets land on the odometry's own edges, on
+any sequence with ground-truth poses (no depth needed).
+
+    python experiments/epipolar_edge_error.py WEIGHTS [WEIGHTS ...] [--tuning DIR]
+        [--patch-lifetime N] [--keyframe-index K] [--image-margin PX]
+
+``shipped`` names the shipped model. The odometry (CPU preset with the given graph
+settings) tracks tartanair_hospital_p000 (320×240), kitti_odometry_06_first51 (612×184)
+and the tuning set (experiments/_common.py; rendered into ``--tuning`` unless it is there)
+with its predictor wrapped: for every edge between two frames and every update, the
+Sampson distance (feature pixels) of the patch centre in its source frame and its target
+(current reprojection + δ) under the true relative pose, before the δ (the current
+reprojection) and after. Only the error across the epipolar line is seen (the error along
+it needs depth), and the line's direction comes from the true translation, so edges whose
+frames moved less than ``MIN_BASELINE`` of the sequence's median step are left out.
+
+Printed per weights and sequence family: the median distance before and after, the share
+of edges landing within 0.5 feature pixels of their line, and the confidence-weighted
+mean distance after (what the BA sees).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from _common import SEQUENCES
+from salientvo.data.datasets import find_sequences
+from salientvo.data.folder import FramePreparer
+from salientvo.data.sequence import ImageSequence
+from salientvo.eval.config import EvalConfig
+from salientvo.eval.tuning import tuning_sequences
+from salientvo.geometry.epipolar import fundamental_matrix, sampson_distance
+from salientvo.geometry.lie import SE3
+from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
+from salientvo.vo.predictor import FlowPrediction, FlowPredictor, FlowRequest, feature_grid_of
+from weights_ate import REAL
+
+#: edges whose frames' true baseline is below this share of the median step are left out
+MIN_BASELINE = 0.25
+#: "on the line": within this many feature pixels
+ON_LINE_PX = 0.5
+
+
+class EpipolarAudit:
+    """Forwards to ``inner``; records each edge's Sampson distances under the true poses."""
+
+    def __init__(self, inner: FlowPredictor, T_world_cam: SE3, intrinsics: torch.Tensor):
+        self.inner = inner
+        self.hidden_dim = inner.hidden_dim
+        self.patch_radius = inner.patch_radius
+        self.feature_grid = feature_grid_of(inner)
+        self.T_world_cam = T_world_cam
+        self.K = self.feature_grid.intrinsics(intrinsics.double())
+        steps = (T_world_cam[1:].translation - T_world_cam[:-1].translation).norm(dim=1)
+        self.min_baseline = MIN_BASELINE * float(steps.median())
+        #: (frames, M, 2) each frame's patch centres (feature pixels), filled as they come
+        self.centres: torch.Tensor | None = None
+        self.rows: list[np.ndarray] = []  # (E, 3): before, after, confidence
+
+    def add_frame(self, frame_id: int, image: torch.Tensor, generator: torch.Generator):
+        centres = self.inner.add_frame(frame_id, image, generator)
+        if self.centres is None:
+            frames = self.T_world_cam.shape[0]
+            self.centres = torch.zeros(frames, *centres.shape, dtype=torch.float64)
+        self.centres[frame_id] = centres.double()
+        return centres
+
+    def drop_frame(self, frame_id: int) -> None:
+        self.inner.drop_frame(frame_id)
+
+    def predict(self, request: FlowRequest) -> FlowPrediction:
+        out = self.inner.predict(request)
+        ids = torch.tensor(request.frame_ids)
+        src, tgt = ids[request.source], ids[request.target]
+        local = request.patch % request.patches_per_frame
+        T_i, T_j = self.T_world_cam[src], self.T_world_cam[tgt]
+        T_j_i = T_j.inv().compose(T_i)
+        keep = (src != tgt) & (T_j_i.translation.norm(dim=1) > self.min_baseline)
+        if bool(keep.any()):
+            x_i = self.centres[src, local]
+            r = self.patch_radius
+            now = request.coords[:, r, r].double()
+            F = fundamental_matrix(T_j_i, self.K.expand(len(src), 4), self.K.expand(len(src), 4))
+            before = sampson_distance(F, x_i, now)
+            after = sampson_distance(F, x_i, now + out.delta.double())
+            weight = out.weight.double().mean(1)
+            self.rows.append(torch.stack([before, after, weight], 1)[keep].numpy())
+        return out
+
+
+def audit(weights: str | None, seq: ImageSequence, config: EvalConfig) -> np.ndarray:
+    setup = build_odometry(
+        config.vo_config(0), weights, network_if_random=PRESET_NETWORKS[config.preset]
+    )
+    vo = setup.odometry
+    prepare = FramePreparer(seq.calibration)
+    first = prepare(seq.image(0), str(seq.image_paths[0]))
+    h, w = first.shape[:2]
+    transform = config.frame_transform(w, h, setup.training_size)
+    K = torch.tensor(transform.intrinsics(seq.calibration.intrinsics, w, h))
+    truth = seq.ground_truth
+    if truth is None or len(truth) != len(seq):
+        raise SystemExit(f"{seq.name}: needs one ground-truth pose per frame")
+    recorder = EpipolarAudit(vo.predictor, truth.T_world_cam, K)
+    vo.predictor = recorder
+    for i in range(len(seq)):
+        frame = prepare(seq.image(i), str(seq.image_paths[i]))
+        image = torch.from_numpy(transform(frame)).permute(2, 0, 1).contiguous()
+        vo.track(image, float(seq.timestamps[i]), K)
+    return np.concatenate(recorder.rows) if recorder.rows else np.zeros((0, 3))
+
+
+def summary(rows: np.ndarray) -> str:
+    before, after, weight = rows.T
+    weighted = float((weight * after).sum() / max(weight.sum(), 1e-12))
+    return (
+        f"{np.median(before):.2f} | {np.median(after):.2f} | "
+        f"{(after < ON_LINE_PX).mean():.2f} | {weighted:.2f} | {len(rows)}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("weights", nargs="+")
+    parser.add_argument("--tuning", type=Path, default=Path("out/tuning"))
+    parser.add_argument("--patch-lifetime", type=int, default=None)
+    parser.add_argument("--keyframe-index", type=int, default=None)
+    parser.add_argument("--image-margin", type=float, default=None)
+    args = parser.parse_args()
+    graph = {
+        "patch_lifetime": args.patch_lifetime,
+        "keyframe_index": args.keyframe_index,
+        "image_margin_px": args.image_margin,
+    }
+    print(
+        "| weights | sequences | median before (px) | median after (px) | "
+        f"share within {ON_LINE_PX} px | confidence-weighted mean after (px) | edge updates |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for weights in args.weights:
+        file = None if weights == "shipped" else weights
+        groups: dict[str, list[np.ndarray]] = defaultdict(list)
+        for name, dataset, folder, size in REAL:
+            for seq in find_sequences(dataset, SEQUENCES / folder):
+                config = EvalConfig(weights=file, resize=size, **graph)
+                groups[name].append(audit(file, seq, config))
+        for seq in tuning_sequences(args.tuning):
+            groups["tuning set"].append(audit(file, seq, EvalConfig(weights=file, **graph)))
+        for name, parts in groups.items():
+            print(f"| {weights} | {name} | {summary(np.concatenate(parts))} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
