@@ -2,7 +2,7 @@
 
     python benchmarks/bench_vo.py [--frames 200] [--long 0] [--device cpu] [--precision float32]
                                   [--sizes 320x240,640x480] [--presets cpu,paper,dpvo] [--twice]
-                                  [--weights PRESET=FILE ...] [--real [--graph JSON]]
+                                  [--weights PRESET=FILE ...] [--real [--graph JSON [--rounds 2]]]
 
 For each (preset, resolution), a seeded synthetic sequence (room, walking) is rendered
 once and tracked. Networks: the CPU preset runs the shipped model (its default); the
@@ -27,7 +27,9 @@ their native size and at the model's working size (what ``salientvo run`` uses b
 default), frames decoded and undistorted beforehand: frames per second, the median and
 95th percentile of the time per frame (wall clock, and the process's CPU time, which
 another job on the machine disturbs less) and the time per stage. ``--graph JSON``
-replaces fields of the CPU preset there, e.g. ``'{"patch_lifetime": 4, "keyframe_index": 2}'``.
+(e.g. ``'{"patch_lifetime": 4, "keyframe_index": 2}'``) compares in one run: each sequence
+at the working size only, tracked with the preset and with those fields replaced,
+alternately, ``--rounds`` times (default 2), and the ratio of the CPU time per frame.
 """
 
 from __future__ import annotations
@@ -192,42 +194,68 @@ def _real_frames(
     return images, K, transform.output_size(w, h)
 
 
-def real_table(precision: Precision, device: str, graph: dict[str, object]) -> None:
-    """The shared real sequences at native and working size, CPU preset (with ``graph``'s
-    fields replaced), shipped model."""
+def _real_row(
+    name: str, size: str, images: list[torch.Tensor], timing: TrackTiming, graph: str | None
+) -> str:
+    wall, cpu = timing.frame_ms, timing.frame_cpu_ms
+    p50, p95 = np.percentile(wall, 50), np.percentile(wall, 95)
+    c50, c95 = np.percentile(cpu, 50), np.percentile(cpu, 95)
+    cells = " | ".join(f"{timing.stage_ms[s]:.1f}" for s in STAGES)
+    graph_cell = "" if graph is None else f" {graph} |"
+    return (
+        f"| {name} | {size} |{graph_cell} {len(images)} | {timing.frames_per_second:.2f} | "
+        f"{p50:.1f} | {p95:.1f} | {p95 / p50:.2f} | {c50:.1f} | {c95 / c50:.2f} | {cells} | "
+        f"{timing.mean_edges:.0f} |"
+    )
+
+
+def real_table(
+    precision: Precision, device: str, graph: dict[str, object], rounds: int = 1
+) -> None:
+    """The shared real sequences with the CPU preset and the shipped model: at native and
+    working size; or, with ``graph``, at the working size only, tracked with the preset and
+    with ``graph``'s fields replaced, alternately, ``rounds`` times (a comparison in one
+    run), then the ratio of the medians of the CPU time per frame."""
     from _common import SEQUENCES
 
     training_size = load_weights(shipped_weights(CPU_NETWORK)).training_size
+    compare = bool(graph)
     header = (
-        "| sequence | size | frames | frames/s | p50 ms | p95 ms | p95 / p50 | CPU p50 ms | "
+        "| sequence | size |"
+        + (" graph |" if compare else "")
+        + " frames | frames/s | p50 ms | p95 ms | p95 / p50 | CPU p50 ms | "
         "CPU p95 / p50 | " + " | ".join(f"{s} ms" for s in STAGES) + " | edges |"
     )
     print(header + "\n|" + "---|" * (header.count("|") - 1))
+    sizes = ("auto",) if compare else ("none", "auto")
+    graphs = (("preset", {}), ("replaced", graph)) if compare else ((None, {}),)
+    ratios = []
     for folder in sorted(p for p in SEQUENCES.iterdir() if p.is_dir()):
         _, seq = read_sequence_folder(folder)
-        for choice in (FrameSize.parse("none"), FrameSize.parse("auto")):
+        for choice in (FrameSize.parse(text) for text in sizes):
             images, K, size = _real_frames(seq, choice, training_size)
             stamps = [float(t) for t in seq.timestamps]
-            timing = track_images(
-                images,
-                stamps,
-                K,
-                "cpu",
-                precision=precision,
-                device=device,
-                static_flow=None,
-                graph=graph,
-            )
-            wall, cpu = timing.frame_ms, timing.frame_cpu_ms
-            p50, p95 = np.percentile(wall, 50), np.percentile(wall, 95)
-            c50, c95 = np.percentile(cpu, 50), np.percentile(cpu, 95)
-            cells = " | ".join(f"{timing.stage_ms[s]:.1f}" for s in STAGES)
-            print(
-                f"| {folder.name} | {size[0]}x{size[1]} ({choice}) | {len(images)} | "
-                f"{timing.frames_per_second:.2f} | {p50:.1f} | {p95:.1f} | {p95 / p50:.2f} | "
-                f"{c50:.1f} | {c95 / c50:.2f} | {cells} | {timing.mean_edges:.0f} |",
-                flush=True,
-            )
+            cpu_p50: dict[str | None, list[float]] = {name: [] for name, _ in graphs}
+            for _ in range(rounds if compare else 1):
+                for name, fields in graphs:
+                    timing = track_images(
+                        images,
+                        stamps,
+                        K,
+                        "cpu",
+                        precision=precision,
+                        device=device,
+                        static_flow=None,
+                        graph=fields,
+                    )
+                    cpu_p50[name].append(float(np.percentile(timing.frame_cpu_ms, 50)))
+                    label = f"{size[0]}x{size[1]} ({choice})"
+                    print(_real_row(folder.name, label, images, timing, name), flush=True)
+            if compare:
+                ratio = np.median(cpu_p50["replaced"]) / np.median(cpu_p50["preset"])
+                ratios.append(f"{folder.name} {ratio:.2f}")
+    if compare:
+        print("CPU p50 per frame, replaced / preset (median over rounds): " + ", ".join(ratios))
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -299,6 +327,9 @@ def main() -> None:
         help='with --real: CPU preset fields to replace, e.g. \'{"patch_lifetime": 4, '
         '"keyframe_index": 2}\'',
     )
+    parser.add_argument(
+        "--rounds", type=int, default=2, help="with --real --graph: alternations per sequence"
+    )
     args = parser.parse_args()
     tune_allocator()
     deterministic_cuda(args.device)
@@ -313,7 +344,7 @@ def main() -> None:
     if args.real:
         if args.graph:
             print(f"CPU preset with {args.graph}")
-        real_table(precision, args.device, args.graph)
+        real_table(precision, args.device, args.graph, args.rounds)
         return
     presets = args.presets.split(",")
     for preset in presets:
