@@ -24,6 +24,7 @@ import torch
 
 from _common import SEQUENCES
 from salientvo.cli.demo import demo_config
+from salientvo.cli.evaluate import add_graph_options, graph_options
 from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.data.synthetic.effects import EffectsConfig
 from salientvo.data.synthetic.sequence import render_sequence
@@ -59,15 +60,9 @@ def main() -> None:
     parser.add_argument("--weights", default=None, help="default: the shipped CPU model")
     parser.add_argument("--trials", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("out/model_bars"))
-    parser.add_argument("--patch-lifetime", type=int, default=None)
-    parser.add_argument("--keyframe-index", type=int, default=None)
-    parser.add_argument("--image-margin", type=float, default=None)
+    add_graph_options(parser)
     args = parser.parse_args()
-    graph = {
-        "patch_lifetime": args.patch_lifetime,
-        "keyframe_index": args.keyframe_index,
-        "image_margin_px": args.image_margin,
-    }
+    graph = graph_options(args)
     rows = []
     for name, dataset, folder, size, bar in REAL:
         root = SEQUENCES / folder

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from _common import SEQUENCES
+from salientvo.cli.evaluate import add_graph_options, graph_options
 from salientvo.data.datasets import find_sequences
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
@@ -128,15 +129,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("weights", nargs="+")
     parser.add_argument("--tuning", type=Path, default=Path("out/tuning"))
-    parser.add_argument("--patch-lifetime", type=int, default=None)
-    parser.add_argument("--keyframe-index", type=int, default=None)
-    parser.add_argument("--image-margin", type=float, default=None)
+    add_graph_options(parser)
     args = parser.parse_args()
-    graph = {
-        "patch_lifetime": args.patch_lifetime,
-        "keyframe_index": args.keyframe_index,
-        "image_margin_px": args.image_margin,
-    }
+    graph = graph_options(args)
     print(
         "| weights | sequences | median before (px) | median after (px) | "
         f"share within {ON_LINE_PX} px | confidence-weighted mean after (px) | edge updates |"

@@ -24,6 +24,7 @@ import math
 from pathlib import Path
 
 from _common import SEQUENCES
+from salientvo.cli.evaluate import add_graph_options, graph_options
 from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.eval.config import EvalConfig
 from salientvo.eval.report import score_and_report
@@ -50,9 +51,7 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=1)
     parser.add_argument("--tuning", type=Path, default=Path("out/tuning"))
     parser.add_argument("--out", type=Path, default=Path("out/weights_ate"))
-    parser.add_argument("--patch-lifetime", type=int, default=None)
-    parser.add_argument("--keyframe-index", type=int, default=None)
-    parser.add_argument("--image-margin", type=float, default=None)
+    add_graph_options(parser)
     parser.add_argument("--translation-damping", type=float, default=None)
     parser.add_argument("--preset", default="cpu")
     parser.add_argument("--patches-per-frame", type=int, default=None)
@@ -61,9 +60,7 @@ def main() -> None:
     graph = {
         "preset": args.preset,
         "patches_per_frame": args.patches_per_frame,
-        "patch_lifetime": args.patch_lifetime,
-        "keyframe_index": args.keyframe_index,
-        "image_margin_px": args.image_margin,
+        **graph_options(args),
         "translation_damping": args.translation_damping,
         "edge_ratio": args.edge_ratio,
     }

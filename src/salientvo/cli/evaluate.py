@@ -44,6 +44,42 @@ class UsageError(ValueError):
     """Bad arguments; the message says which."""
 
 
+def add_graph_options(parser: argparse.ArgumentParser) -> None:
+    """The graph settings that replace the preset's (``salientvo eval`` and the scripts):
+    ``--patch-lifetime``, ``--keyframe-index``, ``--image-margin``; see
+    :func:`graph_options`."""
+    parser.add_argument(
+        "--patch-lifetime",
+        type=int,
+        default=None,
+        help="frames a patch gets edges to (default: the preset's; at least the keyframe "
+        "index + 2)",
+    )
+    parser.add_argument(
+        "--keyframe-index",
+        type=int,
+        default=None,
+        help="the keyframe test's frame, this many frames behind the newest (default: the "
+        "preset's)",
+    )
+    parser.add_argument(
+        "--image-margin",
+        type=float,
+        default=None,
+        help="the BA leaves out edges reprojected further than this many 1/4-resolution "
+        "pixels outside the image (default: the preset's)",
+    )
+
+
+def graph_options(args: argparse.Namespace) -> dict[str, int | float | None]:
+    """:func:`add_graph_options`' values as :class:`EvalConfig` fields (None: the preset's)."""
+    return {
+        "patch_lifetime": args.patch_lifetime,
+        "keyframe_index": args.keyframe_index,
+        "image_margin_px": args.image_margin,
+    }
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("eval", help="evaluate on a benchmark dataset", description=__doc__)
     p.add_argument(
@@ -80,27 +116,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="track every N-th frame (default 1, or the split's)",
     )
-    p.add_argument(
-        "--patch-lifetime",
-        type=int,
-        default=None,
-        help="frames a patch gets edges to (default: the preset's; at least the keyframe "
-        "index + 2)",
-    )
-    p.add_argument(
-        "--keyframe-index",
-        type=int,
-        default=None,
-        help="the keyframe test's frame, this many frames behind the newest (default: the "
-        "preset's)",
-    )
-    p.add_argument(
-        "--image-margin",
-        type=float,
-        default=None,
-        help="the BA leaves out edges reprojected further than this many 1/4-resolution "
-        "pixels outside the image (default: the preset's)",
-    )
+    add_graph_options(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the first trial")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument(
@@ -172,9 +188,7 @@ def build_config(args: argparse.Namespace, split: DatasetProtocol | None) -> Eva
         "precision": Precision(args.precision),
         "method": Method(args.method),
         "dataset": args.dataset,
-        "patch_lifetime": args.patch_lifetime,
-        "keyframe_index": args.keyframe_index,
-        "image_margin_px": args.image_margin,
+        **graph_options(args),
     }
     if split is None:
         return EvalConfig(**common, frame_size=args.resize or FrameSizeMode.AUTO.value)
