@@ -258,6 +258,21 @@ def _long_flow() -> Recipe:
 LONG_FLOW_RECIPE = _long_flow()
 
 
+def _long_flow_photo() -> Recipe:
+    """`long-flow` with the flow pre-training's homography loss on the photos kept in the
+    pose and refining stages (weight 1, as `small-photoflow`): the pose stage sharpens the
+    rendered scenes' flow but blunts a real clip's (docs/experiments/keyframe-connectivity.md,
+    the epipolar audit along the stages); the photos' term is to keep the real-image flow."""
+    r = LONG_FLOW_RECIPE
+    photo_flow = PhotoFlowConfig(stage=r.flow, weight=1.0)
+    pose = replace(r.pose, photo_flow=photo_flow)
+    refine = replace(r.refine, photo_flow=photo_flow)
+    return replace(r, name="long-flow-photo", pose=pose, refine=refine)
+
+
+LONG_FLOW_PHOTO_RECIPE = _long_flow_photo()
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -273,5 +288,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         LONG_ANCHORED_TUNE_RECIPE,
         LONG_CONSISTENT_TUNE_RECIPE,
         LONG_FLOW_RECIPE,
+        LONG_FLOW_PHOTO_RECIPE,
     )
 }
