@@ -272,6 +272,37 @@ def _long_flow_photo() -> Recipe:
 
 LONG_FLOW_PHOTO_RECIPE = _long_flow_photo()
 
+#: flow steps of the `mid-flow*` recipes (twice `small`'s; from trained weights with
+#: ``pretrain --flow-only``) and their pose steps: two runs side by side in under an hour
+MID_FLOW_STEPS = 2 * SMALL_RECIPE.flow.optim.steps
+MID_POSE_STEPS = 600
+MID_CHECKPOINT_EVERY = 100
+
+
+def _mid(recipe: Recipe, name: str) -> Recipe:
+    """``recipe`` with `MID_FLOW_STEPS` of flow pre-training and `MID_POSE_STEPS` pose steps."""
+    flow = replace(
+        recipe.flow,
+        optim=replace(
+            recipe.flow.optim, steps=MID_FLOW_STEPS, checkpoint_every=MID_CHECKPOINT_EVERY
+        ),
+    )
+    pose = replace(
+        recipe.pose,
+        optim=replace(
+            recipe.pose.optim, steps=MID_POSE_STEPS, checkpoint_every=MID_CHECKPOINT_EVERY
+        ),
+    )
+    if recipe.pose.photo_flow is not None:
+        pose = replace(pose, photo_flow=replace(recipe.pose.photo_flow, stage=flow))
+    return replace(recipe, name=name, flow=flow, pose=pose)
+
+
+#: `long-flow` and `long-flow-photo` at a fifth of the flow and pose steps: the photo
+#: term's effect on the real-image flow in one working period, from the same start
+MID_FLOW_RECIPE = _mid(LONG_FLOW_RECIPE, "mid-flow")
+MID_FLOW_PHOTO_RECIPE = _mid(LONG_FLOW_PHOTO_RECIPE, "mid-flow-photo")
+
 
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
@@ -289,5 +320,7 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         LONG_CONSISTENT_TUNE_RECIPE,
         LONG_FLOW_RECIPE,
         LONG_FLOW_PHOTO_RECIPE,
+        MID_FLOW_RECIPE,
+        MID_FLOW_PHOTO_RECIPE,
     )
 }

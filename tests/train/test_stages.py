@@ -220,6 +220,24 @@ def test_manifest_holds_no_evaluation_sequence(photo_folder: Path, tmp_path: Pat
         assert str(SEQUENCES) not in text and "shared/data/sequences" not in text
 
 
+def test_flow_only_pretraining_continues_given_weights(photo_folder: Path, tmp_path: Path) -> None:
+    recipe = replace(
+        MICRO_RECIPE,
+        feature=replace(MICRO_RECIPE.feature, optim=replace(MICRO_RECIPE.feature.optim, steps=1)),
+        flow=replace(MICRO_RECIPE.flow, optim=replace(MICRO_RECIPE.flow.optim, steps=1)),
+    )
+    with pytest.raises(TrainingError, match="--init"):
+        run_pretrain(recipe, photo_folder, tmp_path / "none", flow_only=True)
+    first = run_pretrain(recipe, photo_folder, tmp_path / "first")
+    more = run_pretrain(recipe, photo_folder, tmp_path / "more", init=first.weights, flow_only=True)
+    assert more.weights == tmp_path / "more" / "flow" / WEIGHTS_FILE
+    assert not (tmp_path / "more" / "feature").exists()
+    config = json.loads((tmp_path / "more" / "flow" / "config.json").read_text())
+    assert config["init"]["path"] == str(first.weights)
+    a, b = load_file(first.weights), load_file(more.weights)
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # it trained on from them
+
+
 def test_pretraining_stopped_early_resumes_to_the_same_weights(
     photo_folder: Path, tmp_path: Path
 ) -> None:

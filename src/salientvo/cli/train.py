@@ -158,6 +158,12 @@ def add_parser(
             "--data", required=True, action="append", metavar="PATH[:WEIGHT]", help=DATA_HELP[stage]
         )
         if stage == "pretrain":
+            sp.add_argument(
+                "--flow-only",
+                action="store_true",
+                help="only the flow sub-stage, from --init (more flow pre-training for "
+                "trained weights)",
+            )
             sp.set_defaults(val=None, photos=None, flow_gate_every=0, flow_gate_max_px=1.0)
         else:
             _add_pose_options(sp)
@@ -247,6 +253,7 @@ def main(args: argparse.Namespace) -> int:
                 progress,
                 device,
                 args.stop_after,
+                flow_only=args.flow_only,
             )
         else:
             monitor = None

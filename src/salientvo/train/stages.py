@@ -418,14 +418,20 @@ def run_pretrain(
     progress: Progress | None = None,
     device: torch.device | str = "cpu",
     stop_after: int | None = None,
+    flow_only: bool = False,
 ) -> RunResult:
     """Feature pre-training, then flow pre-training from its weights (``out``/feature,
     ``out``/flow); the flow sub-stage's weights are the stage's result. ``stop_after`` ends
     the sub-stage in progress early (with a checkpoint) after that many steps; ``resume``
-    continues it, then runs the next."""
+    continues it, then runs the next. ``flow_only``: the flow sub-stage alone, from
+    ``init`` (more flow pre-training for trained weights)."""
     info = info or DistInfo()
     out = Path(out)
+    if flow_only and init is None:
+        raise TrainingError("the flow sub-stage alone starts from given weights (--init)")
     sub_stages = (("feature", recipe.feature), ("flow", recipe.flow))
+    if flow_only:
+        sub_stages = sub_stages[1:]
     if resume and not any((out / name / CHECKPOINT_DIR).is_dir() for name, _ in sub_stages):
         raise TrainingError(f"{out}: no checkpoint to resume from")
     result = None
