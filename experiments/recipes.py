@@ -299,7 +299,7 @@ def _mid(recipe: Recipe, name: str) -> Recipe:
 
 
 #: `long-flow` and `long-flow-photo` at a fifth of the flow and pose steps: the photo
-#: term's effect on the real-image flow in one working period, from the same start
+#: term's effect on the real-image flow in about an hour of two threads, from one start
 MID_FLOW_RECIPE = _mid(LONG_FLOW_RECIPE, "mid-flow")
 MID_FLOW_PHOTO_RECIPE = _mid(LONG_FLOW_PHOTO_RECIPE, "mid-flow-photo")
 
