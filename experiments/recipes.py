@@ -302,6 +302,21 @@ def _mid(recipe: Recipe, name: str) -> Recipe:
 #: term's effect on the real-image flow in about an hour of two threads, from one start
 MID_FLOW_RECIPE = _mid(LONG_FLOW_RECIPE, "mid-flow")
 MID_FLOW_PHOTO_RECIPE = _mid(LONG_FLOW_PHOTO_RECIPE, "mid-flow-photo")
+#: weight of the photo term in `mid-flow-photo-light`
+LIGHT_PHOTO_WEIGHT = 0.3
+
+
+def _mid_flow_photo_light() -> Recipe:
+    """`mid-flow-photo` with the photo term at `LIGHT_PHOTO_WEIGHT`: does a lighter term keep
+    the real-image flow and give back the rendered scenes' confidence?"""
+    r = MID_FLOW_PHOTO_RECIPE
+    assert r.pose.photo_flow is not None
+    photo_flow = replace(r.pose.photo_flow, weight=LIGHT_PHOTO_WEIGHT)
+    pose = replace(r.pose, photo_flow=photo_flow)
+    return replace(r, name="mid-flow-photo-light", pose=pose)
+
+
+MID_FLOW_PHOTO_LIGHT_RECIPE = _mid_flow_photo_light()
 
 
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
@@ -322,5 +337,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         LONG_FLOW_PHOTO_RECIPE,
         MID_FLOW_RECIPE,
         MID_FLOW_PHOTO_RECIPE,
+        MID_FLOW_PHOTO_LIGHT_RECIPE,
     )
 }
