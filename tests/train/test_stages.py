@@ -26,7 +26,7 @@ from salientvo.train.clips import DataSource, read_training_sequences
 from salientvo.train.config import PerturbedStart, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.loop import WEIGHTS_FILE, TrainingError
-from salientvo.train.recipes import MICRO_RECIPE, with_seed
+from salientvo.train.recipes import MICRO_RECIPE, Recipe, with_seed
 from salientvo.train.stages import (
     PoseTask,
     PretrainTask,
@@ -207,12 +207,17 @@ def test_a_photo_flow_stage_lists_its_photos_and_needs_them(
     assert {"loss", "photo_loss", "photo_flow"} <= set(header)
 
 
-def test_manifest_holds_no_evaluation_sequence(photo_folder: Path, tmp_path: Path) -> None:
-    recipe = replace(
+def _one_step_pretraining() -> Recipe:
+    """`micro` with one step in each pre-training sub-stage."""
+    return replace(
         MICRO_RECIPE,
         feature=replace(MICRO_RECIPE.feature, optim=replace(MICRO_RECIPE.feature.optim, steps=1)),
         flow=replace(MICRO_RECIPE.flow, optim=replace(MICRO_RECIPE.flow.optim, steps=1)),
     )
+
+
+def test_manifest_holds_no_evaluation_sequence(photo_folder: Path, tmp_path: Path) -> None:
+    recipe = _one_step_pretraining()
     run_pretrain(recipe, photo_folder, tmp_path / "pre")
     for sub in ("feature", "flow"):
         text = (tmp_path / "pre" / sub / "manifest.json").read_text()
@@ -221,11 +226,7 @@ def test_manifest_holds_no_evaluation_sequence(photo_folder: Path, tmp_path: Pat
 
 
 def test_flow_only_pretraining_continues_given_weights(photo_folder: Path, tmp_path: Path) -> None:
-    recipe = replace(
-        MICRO_RECIPE,
-        feature=replace(MICRO_RECIPE.feature, optim=replace(MICRO_RECIPE.feature.optim, steps=1)),
-        flow=replace(MICRO_RECIPE.flow, optim=replace(MICRO_RECIPE.flow.optim, steps=1)),
-    )
+    recipe = _one_step_pretraining()
     with pytest.raises(TrainingError, match="--init"):
         run_pretrain(recipe, photo_folder, tmp_path / "none", flow_only=True)
     first = run_pretrain(recipe, photo_folder, tmp_path / "first")
