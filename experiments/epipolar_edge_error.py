@@ -4,15 +4,17 @@ any sequence with ground-truth poses (no depth needed).
     python experiments/epipolar_edge_error.py WEIGHTS [WEIGHTS ...] [--tuning DIR]
         [--patch-lifetime N] [--keyframe-index K] [--image-margin PX]
 
-``shipped`` names the shipped model. The odometry (CPU preset with the given graph
-settings) tracks tartanair_hospital_p000 (320×240), kitti_odometry_06_first51 (612×184)
-and the tuning set (experiments/_common.py; rendered into ``--tuning`` unless it is there)
-with its predictor wrapped: for every edge between two frames and every update, the
-Sampson distance (feature pixels) of the patch centre in its source frame and its target
-(current reprojection + δ) under the true relative pose, before the δ (the current
-reprojection) and after. Only the error across the epipolar line is seen (the error along
-it needs depth), and the line's direction comes from the true translation, so edges whose
-frames moved less than ``MIN_BASELINE`` of the sequence's median step are left out.
+``shipped`` names the shipped model, ``klt`` the classical front end (corners and
+Lucas-Kanade tracks, `salientvo.eval.klt`) in the network's place. The odometry (CPU preset
+with the given graph settings) tracks tartanair_hospital_p000 (320×240),
+kitti_odometry_06_first51 (612×184) and the tuning set (experiments/_common.py; rendered
+into ``--tuning`` unless it is there) with its predictor wrapped: for every edge between
+two frames and every update, the Sampson distance (feature pixels) of the patch centre in
+its source frame and its target (current reprojection + δ) under the true relative pose,
+before the δ (the current reprojection) and after. Only the error across the epipolar line
+is seen (the error along it needs depth), and the line's direction comes from the true
+translation, so edges whose frames moved less than ``MIN_BASELINE`` of the sequence's
+median step are left out.
 
 Printed per weights and sequence family: the median distance before and after, the share
 of edges landing within 0.5 feature pixels of their line, and the confidence-weighted
@@ -34,13 +36,17 @@ from salientvo.data.datasets import find_sequences
 from salientvo.data.folder import FramePreparer
 from salientvo.data.sequence import ImageSequence
 from salientvo.eval.config import EvalConfig
+from salientvo.eval.klt import KLTPredictor
 from salientvo.eval.tuning import tuning_sequences
 from salientvo.geometry.epipolar import fundamental_matrix, sampson_distance
 from salientvo.geometry.lie import SE3
-from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
+from salientvo.vo.factory import PRESET_NETWORKS, OdometrySetup, build_odometry
+from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowPredictor, FlowRequest, feature_grid_of
 from weights_ate import REAL
 
+#: the weights name that audits the classical front end (salientvo.eval.klt) instead
+KLT = "klt"
 #: edges whose frames' true baseline is below this share of the median step are left out
 MIN_BASELINE = 0.25
 #: "on the line": within this many feature pixels
@@ -94,10 +100,19 @@ class EpipolarAudit:
         return out
 
 
-def audit(weights: str | None, seq: ImageSequence, config: EvalConfig) -> np.ndarray:
-    setup = build_odometry(
+def _odometry(weights: str | None, config: EvalConfig) -> OdometrySetup:
+    """The odometry with these weights, or with the classical front end for ``klt``."""
+    if weights == KLT:
+        vo_config = config.vo_config(0)
+        predictor = KLTPredictor(vo_config.patches_per_frame)
+        return OdometrySetup(VisualOdometry(predictor, vo_config), KLT, random_weights=False)
+    return build_odometry(
         config.vo_config(0), weights, network_if_random=PRESET_NETWORKS[config.preset]
     )
+
+
+def audit(weights: str | None, seq: ImageSequence, config: EvalConfig) -> np.ndarray:
+    setup = _odometry(weights, config)
     vo = setup.odometry
     prepare = FramePreparer(seq.calibration)
     first = prepare(seq.image(0), str(seq.image_paths[0]))

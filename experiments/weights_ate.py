@@ -54,12 +54,10 @@ def main() -> None:
     add_graph_options(parser)
     parser.add_argument("--translation-damping", type=float, default=None)
     parser.add_argument("--preset", default="cpu")
-    parser.add_argument("--patches-per-frame", type=int, default=None)
     parser.add_argument("--edge-ratio", type=float, default=None)
     args = parser.parse_args()
     graph = {
         "preset": args.preset,
-        "patches_per_frame": args.patches_per_frame,
         **graph_options(args),
         "translation_damping": args.translation_damping,
         "edge_ratio": args.edge_ratio,

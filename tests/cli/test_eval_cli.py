@@ -146,18 +146,21 @@ def test_graph_settings_are_saved_with_the_run_and_a_bad_one_is_one_clear_error(
     seq = write_tum_sequence(tmp_path / "rgbd_dataset_freiburg1_xyz")
     out = tmp_path / "results"
     graph = ("--patch-lifetime", "3", "--keyframe-index", "1", "--image-margin", "0")
+    graph += ("--patches-per-frame", "24")
     assert main(eval_args("tum", seq, out, "--method", "constant-pose", *graph)) == 0
     saved = json.loads((out / "eval_config.json").read_text())
-    assert (saved["patch_lifetime"], saved["keyframe_index"], saved["image_margin_px"]) == (
-        3,
-        1,
-        0.0,
-    )
+    chosen = ("patch_lifetime", "keyframe_index", "image_margin_px", "patches_per_frame")
+    assert tuple(saved[name] for name in chosen) == (3, 1, 0.0, 24)
     bad = tmp_path / "bad"
-    for wrong in (("--patch-lifetime", "0"), ("--patch-lifetime", "3")):  # the preset's index: 4
+    wrong_settings = (
+        (("--patch-lifetime", "0"), "patch_lifetime"),
+        (("--patch-lifetime", "3"), "patch_lifetime"),  # the preset's keyframe index: 4
+        (("--patches-per-frame", "0"), "patches_per_frame"),
+    )
+    for wrong, name in wrong_settings:
         assert main(eval_args("tum", seq, bad, *wrong)) == 2
         err = capsys.readouterr().err
-        assert err.startswith("salientvo eval: error: ") and "patch_lifetime" in err, err
+        assert err.startswith("salientvo eval: error: ") and name in err, err
         assert "Traceback" not in err and not bad.exists()
 
 

@@ -46,8 +46,14 @@ class UsageError(ValueError):
 
 def add_graph_options(parser: argparse.ArgumentParser) -> None:
     """The graph settings that replace the preset's (``salientvo eval`` and the scripts):
-    ``--patch-lifetime``, ``--keyframe-index``, ``--image-margin``; see
-    :func:`graph_options`."""
+    ``--patches-per-frame``, ``--patch-lifetime``, ``--keyframe-index``, ``--image-margin``;
+    see :func:`graph_options`."""
+    parser.add_argument(
+        "--patches-per-frame",
+        type=int,
+        default=None,
+        help="patches selected in each frame (default: the preset's)",
+    )
     parser.add_argument(
         "--patch-lifetime",
         type=int,
@@ -74,6 +80,7 @@ def add_graph_options(parser: argparse.ArgumentParser) -> None:
 def graph_options(args: argparse.Namespace) -> dict[str, int | float | None]:
     """:func:`add_graph_options`' values as :class:`EvalConfig` fields (None: the preset's)."""
     return {
+        "patches_per_frame": args.patches_per_frame,
         "patch_lifetime": args.patch_lifetime,
         "keyframe_index": args.keyframe_index,
         "image_margin_px": args.image_margin,
@@ -96,7 +103,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--method",
         choices=[m.value for m in Method],
         default=Method.ODOMETRY.value,
-        help="the odometry, or the constant-pose baseline (every frame at the identity)",
+        help="the odometry; klt: its geometry with a classical front end (corners, "
+        "Lucas-Kanade) in the network's place; or the constant-pose baseline (every frame at "
+        "the identity)",
     )
     p.add_argument(
         "--trials", type=int, default=1, help="runs per sequence (seeds --seed, --seed + 1, …)"

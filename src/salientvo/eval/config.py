@@ -40,6 +40,8 @@ class Method(StrEnum):
     ODOMETRY = "odometry"
     #: a trivial baseline: every frame at the identity pose
     CONSTANT_POSE = "constant-pose"
+    #: the odometry with a classical front end (corners, Lucas-Kanade) in the network's place
+    KLT = "klt"
 
 
 @dataclass(frozen=True)
@@ -141,7 +143,7 @@ class EvalConfig:
     def to_dict(self) -> dict[str, Any]:
         """The settings and, under ``resolved``, the odometry settings they give."""
         data: dict[str, Any] = asdict(self)
-        vo = asdict(self.vo_config()) if self.method is Method.ODOMETRY else None
+        vo = asdict(self.vo_config()) if self.method is not Method.CONSTANT_POSE else None
         data[RESOLVED_KEY] = {"vo_config_trial_0": vo, "frames": asdict(self.frames)}
         return data
 

@@ -6,8 +6,10 @@ resumes. Trials differ only by the odometry's seed (the random initial inverse d
 with random patches, the patch centres). A run that crashes is recorded as such (scoring
 reports it as a failure, ×), never dropped.
 
-Methods: ``odometry`` (the default), and ``constant-pose``, a trivial baseline that puts
-every frame at the identity (reads no image; trials are identical).
+Methods: ``odometry`` (the default); ``klt``, the same odometry with a classical front end
+in the network's place (corners and Lucas-Kanade tracks, :mod:`salientvo.eval.klt`: what
+the geometry does without the network); and ``constant-pose``, a trivial baseline that
+puts every frame at the identity (reads no image; trials are identical).
 """
 
 from __future__ import annotations
@@ -35,9 +37,11 @@ from salientvo.eval.config import (
     Method,
     trial_paths,
 )
+from salientvo.eval.klt import KLTPredictor
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.trajectory import Trajectory, TUMWriter, atomic_write_text
-from salientvo.vo.factory import PRESET_NETWORKS, build_odometry
+from salientvo.vo.factory import PRESET_NETWORKS, OdometrySetup, build_odometry
+from salientvo.vo.odometry import VisualOdometry
 
 #: seconds between progress bar refreshes
 PROGRESS_INTERVAL_S = 1.0
@@ -54,16 +58,30 @@ def _frame_indices(seq: ImageSequence, stride: int) -> range:
     return range(0, len(seq), stride)
 
 
-def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter) -> int:
-    """Run the odometry over every ``stride``-th frame; the number of frames tracked."""
-    setup = build_odometry(
-        config.vo_config(trial),
+def _odometry(config: EvalConfig, trial: int, writer: TUMWriter) -> OdometrySetup:
+    """The odometry of the configured method: the network's, or the classical front end's."""
+    vo_config = config.vo_config(trial)
+
+    def on_final_pose(_frame: int, timestamp: float, pose: SE3) -> None:
+        writer.append(timestamp, pose)
+
+    if config.method is Method.KLT:
+        predictor = KLTPredictor(vo_config.patches_per_frame)
+        odometry = VisualOdometry(predictor, vo_config, on_final_pose=on_final_pose)
+        return OdometrySetup(odometry, "Lucas-Kanade (OpenCV)", random_weights=False)
+    return build_odometry(
+        vo_config,
         config.weights,
         device=config.device,
         network_if_random=PRESET_NETWORKS[config.preset],
-        on_final_pose=lambda _f, t, pose: writer.append(t, pose),
+        on_final_pose=on_final_pose,
         precision=config.precision,
     )
+
+
+def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter) -> int:
+    """Run the odometry over every ``stride``-th frame; the number of frames tracked."""
+    setup = _odometry(config, trial, writer)
     prepare = FramePreparer(seq.calibration)
     transform: ResizeCrop | None = None
     K: torch.Tensor | None = None
