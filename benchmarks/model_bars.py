@@ -8,10 +8,12 @@
 
 Every figure is an ATE RMSE after Sim(3) alignment (the evaluation code of `salientvo eval`).
 
-    python benchmarks/model_bars.py [--weights FILE] [--trials N] [--out DIR]
-        [--patch-lifetime N] [--keyframe-index K] [--image-margin PX]
+    python benchmarks/model_bars.py [--weights FILE] [--trials N] [--out DIR] [--method klt]
+        [--patches-per-frame M] [--patch-lifetime N] [--keyframe-index K] [--image-margin PX]
 
-(the last three replace the CPU preset's settings, as in `salientvo eval`)
+(the last four replace the CPU preset's settings, as in `salientvo eval`; ``--method klt``
+measures the odometry with the classical front end in the network's place, the reference
+of docs/experiments/classical-front-end.md)
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from salientvo.data.datasets import Dataset, find_sequences
 from salientvo.data.synthetic.effects import EffectsConfig
 from salientvo.data.synthetic.sequence import render_sequence
 from salientvo.data.tartanair import read_tartanair
-from salientvo.eval.config import EvalConfig
+from salientvo.eval.config import EvalConfig, Method
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
 
@@ -60,9 +62,12 @@ def main() -> None:
     parser.add_argument("--weights", default=None, help="default: the shipped CPU model")
     parser.add_argument("--trials", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("out/model_bars"))
+    parser.add_argument(
+        "--method", choices=[Method.ODOMETRY.value, Method.KLT.value], default="odometry"
+    )
     add_graph_options(parser)
     args = parser.parse_args()
-    graph = graph_options(args)
+    graph = {**graph_options(args), "method": args.method}
     rows = []
     for name, dataset, folder, size, bar in REAL:
         root = SEQUENCES / folder
