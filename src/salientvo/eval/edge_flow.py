@@ -145,8 +145,7 @@ class EdgeAudit:
         self, request: FlowRequest, out: FlowPrediction
     ) -> tuple[torch.Tensor, torch.Tensor]:
         r = self.patch_radius
-        ids = torch.tensor(request.frame_ids)
-        src, tgt = ids[request.source], ids[request.target]
+        src, tgt = request.source_frames(), request.target_frames()
         truth, visible = self._truth(request, src, tgt)
         ages = self._ages(request)
         now = request.coords[:, r, r].float()

@@ -170,10 +170,9 @@ class KLTPredictor:
         return self.tracks[key]
 
     def predict(self, request: FlowRequest) -> FlowPrediction:
-        ids = np.array(request.frame_ids)
-        src = ids[request.source.numpy()]
-        tgt = ids[request.target.numpy()]
-        local = (request.patch % request.patches_per_frame).numpy()
+        src = request.source_frames().numpy()
+        tgt = request.target_frames().numpy()
+        local = request.local_patches().numpy()
         centre_now = request.coords[:, 1, 1].numpy().astype(np.float64)
         target_px = np.zeros_like(centre_now)
         ok = np.zeros(len(src), bool)

@@ -111,10 +111,9 @@ class FlowOracle:
         self.inv_depth.pop(frame_id, None)
 
     def predict(self, request: FlowRequest) -> FlowPrediction:
-        ids = np.array(request.frame_ids)
-        src = ids[request.source.numpy()]
-        tgt = ids[request.target.numpy()]
-        local = (request.patch % request.patches_per_frame).numpy()
+        src = request.source_frames().numpy()
+        tgt = request.target_frames().numpy()
+        local = request.local_patches().numpy()
         centre_now = request.coords[:, 1, 1].numpy().astype(np.float64)
         uv = np.stack(
             [

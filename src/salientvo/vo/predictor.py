@@ -40,6 +40,21 @@ class FlowRequest:
     coords: torch.Tensor  # (E, P, P, 2) current reprojections (feature pixels)
     hidden: torch.Tensor  # (E, D)
 
+    def _ids(self) -> torch.Tensor:
+        return torch.tensor(self.frame_ids, dtype=torch.long, device=self.patch.device)
+
+    def source_frames(self) -> torch.Tensor:
+        """(E,) the permanent id of each edge's source frame."""
+        return self._ids()[self.source]
+
+    def target_frames(self) -> torch.Tensor:
+        """(E,) the permanent id of each edge's target frame."""
+        return self._ids()[self.target]
+
+    def local_patches(self) -> torch.Tensor:
+        """(E,) each edge's patch index within its source frame."""
+        return self.patch % self.patches_per_frame
+
 
 @dataclass(frozen=True)
 class FlowPrediction:
@@ -100,16 +115,13 @@ def edge_keys(request: FlowRequest) -> torch.Tensor | None:
     id, the patch's index in its frame, target frame id), for the correlation's
     :class:`~salientvo.nn.correlation.RegionCache`; None where an id does not fit the
     key's bits."""
-    ids = torch.tensor(request.frame_ids, dtype=torch.long, device=request.patch.device)
-    if ids.numel() == 0:
-        return None
-    if int(ids.min()) < 0 or int(ids.max()) >= 1 << KEY_FRAME_BITS:
+    ids = request.frame_ids
+    if not ids or min(ids) < 0 or max(ids) >= 1 << KEY_FRAME_BITS:
         return None
     if request.patches_per_frame > 1 << KEY_PATCH_BITS:
         return None
-    local = request.patch % request.patches_per_frame
-    source = ids[request.source]
-    return (source << _KEY_SOURCE_SHIFT) | (local << KEY_FRAME_BITS) | ids[request.target]
+    source, local = request.source_frames(), request.local_patches()
+    return (source << _KEY_SOURCE_SHIFT) | (local << KEY_FRAME_BITS) | request.target_frames()
 
 
 def keys_of_frame(frame_id: int) -> Callable[[torch.Tensor], torch.Tensor]:
