@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from salientvo.cli.runtime import Terminated, interruptions_raise
+from salientvo.cli.runtime import Terminated, interruptions_raise, interruptions_recorded
 
 
 def _deliver(signum: int) -> None:
@@ -38,3 +38,16 @@ def test_sigint_is_not_taken_for_sigterm():
         with pytest.raises(KeyboardInterrupt) as again:
             signals.raise_if_received()
         assert not isinstance(again.value, Terminated)
+
+
+@pytest.mark.parametrize(
+    ("signum", "error"), [(signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, Terminated)]
+)
+def test_a_recorded_signal_waits_for_the_loop_and_a_second_one_raises(signum, error):
+    before = signal.getsignal(signum)
+    with interruptions_recorded() as signals:
+        _deliver(signum)  # recorded, not raised: the loop stops at its next step
+        assert signals.signum == signum
+        with pytest.raises(error):
+            _deliver(signum)
+    assert signal.getsignal(signum) is before

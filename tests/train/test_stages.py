@@ -7,8 +7,10 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,7 +27,7 @@ from salientvo.nn.network import load_weights, random_network
 from salientvo.train.clips import DataSource, read_training_sequences
 from salientvo.train.config import PerturbedStart, PhotoFlowConfig
 from salientvo.train.distributed import DistInfo
-from salientvo.train.loop import WEIGHTS_FILE, TrainingError
+from salientvo.train.loop import CHECKPOINT_DIR, WEIGHTS_FILE, TrainingError
 from salientvo.train.recipes import MICRO_RECIPE, Recipe, with_seed
 from salientvo.train.stages import (
     PoseTask,
@@ -130,6 +132,27 @@ def test_killed_and_resumed_training_ends_with_the_same_weights(
     assert all(torch.equal(a[k], b[k]) for k in a)
     rows = (tmp_path / "part" / "metrics.csv").read_text().splitlines()
     assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(6))
+
+
+def test_an_interrupted_run_saves_its_last_step_and_resumes_to_the_same_weights(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    """Asked to stop after step 3 (between checkpoints: every 2), the run writes a
+    checkpoint there, no weights, and --resume ends where an uninterrupted run does."""
+    recipe = _short()
+    data = sequence_root / "train"
+    full = run_pose_stage(recipe, "pose", data, tmp_path / "full")
+    asked = iter([False, False, True])
+    part = run_pose_stage(
+        recipe, "pose", data, tmp_path / "part", interrupted=lambda: next(asked, True)
+    )
+    assert part.interrupted and part.steps_done == 3 and not part.weights.exists()
+    state = json.loads((tmp_path / "part" / CHECKPOINT_DIR / "state.json").read_text())
+    assert state["next_step"] == 3  # nothing done is lost
+    resumed = run_pose_stage(recipe, "pose", data, tmp_path / "part", resume=True)
+    assert not resumed.interrupted and resumed.steps_done == 6
+    a, b = load_file(full.weights), load_file(resumed.weights)
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_pose_and_refine_run_without_depth_and_list_their_data(
@@ -351,6 +374,31 @@ def _cli(args: list[str], processes: int) -> subprocess.CompletedProcess:
         else [sys.executable, "-m", "salientvo", *args]
     )
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
+
+
+def test_sigterm_ends_the_command_with_its_checkpoint_and_status(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    args = ["train", "pose", "--recipe", "micro", "--data", str(sequence_root / "train")]
+    cmd = [sys.executable, "-m", "salientvo", *args, "--out", str(out)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, env=env, cwd=REPO, stderr=subprocess.PIPE, text=True)
+    metrics = out / "metrics.csv"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if metrics.is_file() and len(metrics.read_text().splitlines()) >= 2:  # a step done
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "interrupted after step" in err and "--resume" in err and "Traceback" not in err
+    state = json.loads((out / CHECKPOINT_DIR / "state.json").read_text())
+    steps_logged = len(metrics.read_text().splitlines()) - 1
+    assert state["next_step"] == steps_logged >= 1  # every finished step is kept
+    assert not (out / WEIGHTS_FILE).exists()
 
 
 def test_two_processes_match_one_with_the_same_total_batch(

@@ -141,6 +141,37 @@ def interruptions_raise() -> Iterator[ReceivedSignals]:
             signal.signal(signum, old)
 
 
+@contextlib.contextmanager
+def interruptions_recorded() -> Iterator[ReceivedSignals]:
+    """Within the block, the first SIGINT or SIGTERM is only recorded in the yielded
+    :class:`ReceivedSignals`, for a loop that asks between its steps and stops cleanly
+    (training: its checkpoint written); a second one raises as in
+    :func:`interruptions_raise`. The previous handlers are restored after; outside the
+    main thread nothing changes."""
+    received = ReceivedSignals()
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+
+    def handler(signum: int, _frame: object) -> None:
+        if received.signum is not None:
+            received.signum = signum
+            received.raise_if_received()
+        received.signum = signum
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield received
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def interruption_status(signum: int | None) -> int:
+    """The exit status of a command ended by this signal (SIGTERM's, else SIGINT's)."""
+    return EXIT_TERMINATED if signum == signal.SIGTERM else EXIT_INTERRUPTED
+
+
 #: reStructuredText markup of docstrings: ``literal``, :role:`target` and `interpreted`
 _RST_MARKUP = re.compile(r"(?::[a-z]+:)?`{1,2}([^`]+)`{1,2}")
 

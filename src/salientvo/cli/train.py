@@ -7,6 +7,7 @@ Run with ``torchrun --nproc-per-node N -m salientvo train ...`` for data paralle
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 from pathlib import Path
@@ -18,7 +19,10 @@ from salientvo.cli.runtime import (
     EXIT_INPUT,
     EXIT_OK,
     EXIT_TRAINING_STOPPED,
+    ReceivedSignals,
     deterministic_cuda,
+    interruption_status,
+    interruptions_recorded,
     output_path_problem,
 )
 from salientvo.data.images import ImageReadError
@@ -233,70 +237,88 @@ def main(args: argparse.Namespace) -> int:
         bar.update(1)
         bar.set_postfix({k: f"{metrics[k]:.3g}" for k in SHOWN if k in metrics})
 
-    try:
-        problem = output_path_problem(args.out / CONFIG_FILE)
-        if problem is not None:
-            raise TrainingError(f"--out {problem}")
-        init = _init_weights(args.init, recipe)
-        device = _device(args.device)
-        info = init_from_env(device)
-        if args.stage == "pretrain":
-            if len(args.data) != 1:
-                raise TrainingError("pretrain reads one folder of photos (one --data)")
-            result = run_pretrain(
-                recipe,
-                Path(args.data[0]),
-                args.out,
-                init,
-                args.resume,
-                info,
-                progress,
-                device,
-                args.stop_after,
-                flow_only=args.flow_only,
-            )
-        else:
-            monitor = None
-            if args.flow_gate_every > 0:
-                if args.val is None:
-                    raise TrainingError("--flow-gate-every needs held-out renders (--val)")
-                monitor = flow_gate(args.val, args.flow_gate_every, args.flow_gate_max_px)
-            result = run_pose_stage(
-                recipe,
-                args.stage,
-                [DataSource.parse(text) for text in args.data],
-                args.out,
-                init,
-                args.resume,
-                args.val,
-                info,
-                progress,
-                device,
-                args.stop_after,
-                args.photos,
-                monitor,
-            )
-    except (
-        TrainingError,
-        DatasetFormatError,
-        ImageReadError,
-        WeightsError,
-        FileNotFoundError,
-        ValueError,
-    ) as exc:
-        print(f"salientvo train: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
-    finally:
-        if bar is not None:
-            bar.close()
-    if info.is_main:
-        if result.stopped is not None:
-            print(f"salientvo train: stopped after step {result.steps_done}: {result.stopped}")
-            return EXIT_TRAINING_STOPPED
-        if result.weights.is_file():
-            print(f"weights: {result.weights} ({result.steps_done} steps)")
-        else:
-            print(f"stopped after step {result.steps_done}; continue with --resume")
-        if result.skipped_steps:
-            print(f"{result.skipped_steps} steps skipped (non-finite gradients)")
-    return EXIT_OK
+    # A single process stops cleanly on SIGINT/SIGTERM; a distributed one keeps the
+    # default handlers (torchrun ends all its processes together).
+    single = int(os.environ.get("WORLD_SIZE", "1")) == 1
+    signal_guard = interruptions_recorded() if single else contextlib.nullcontext(ReceivedSignals())
+    with signal_guard as signals:
+
+        def interrupted() -> bool:
+            return signals.signum is not None
+
+        try:
+            problem = output_path_problem(args.out / CONFIG_FILE)
+            if problem is not None:
+                raise TrainingError(f"--out {problem}")
+            init = _init_weights(args.init, recipe)
+            device = _device(args.device)
+            info = init_from_env(device)
+            if args.stage == "pretrain":
+                if len(args.data) != 1:
+                    raise TrainingError("pretrain reads one folder of photos (one --data)")
+                result = run_pretrain(
+                    recipe,
+                    Path(args.data[0]),
+                    args.out,
+                    init,
+                    args.resume,
+                    info,
+                    progress,
+                    device,
+                    args.stop_after,
+                    flow_only=args.flow_only,
+                    interrupted=interrupted,
+                )
+            else:
+                monitor = None
+                if args.flow_gate_every > 0:
+                    if args.val is None:
+                        raise TrainingError("--flow-gate-every needs held-out renders (--val)")
+                    monitor = flow_gate(args.val, args.flow_gate_every, args.flow_gate_max_px)
+                result = run_pose_stage(
+                    recipe,
+                    args.stage,
+                    [DataSource.parse(text) for text in args.data],
+                    args.out,
+                    init,
+                    args.resume,
+                    args.val,
+                    info,
+                    progress,
+                    device,
+                    args.stop_after,
+                    args.photos,
+                    monitor,
+                    interrupted,
+                )
+        except (
+            TrainingError,
+            DatasetFormatError,
+            ImageReadError,
+            WeightsError,
+            FileNotFoundError,
+            ValueError,
+        ) as exc:
+            print(f"salientvo train: error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        finally:
+            if bar is not None:
+                bar.close()
+        if info.is_main:
+            if result.interrupted:
+                print(
+                    f"salientvo train: interrupted after step {result.steps_done}; the checkpoint "
+                    "is saved: continue with --resume",
+                    file=sys.stderr,
+                )
+                return interruption_status(signals.signum)
+            if result.stopped is not None:
+                print(f"salientvo train: stopped after step {result.steps_done}: {result.stopped}")
+                return EXIT_TRAINING_STOPPED
+            if result.weights.is_file():
+                print(f"weights: {result.weights} ({result.steps_done} steps)")
+            else:
+                print(f"stopped after step {result.steps_done}; continue with --resume")
+            if result.skipped_steps:
+                print(f"{result.skipped_steps} steps skipped (non-finite gradients)")
+        return EXIT_OK

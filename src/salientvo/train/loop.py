@@ -89,6 +89,9 @@ class RunResult:
     seconds: float
     #: why the task stopped the run early (its checkpoint kept, no weights file), if it did
     stopped: str | None = None
+    #: the caller asked the run to stop (e.g. on SIGTERM): its checkpoint is saved, and
+    #: ``--resume`` goes on from it
+    interrupted: bool = False
 
 
 #: torch's OneCycleLR peaks at step (warm-up steps − 1) and divides by that: a warm-up of
@@ -225,17 +228,29 @@ def train(
     info: DistInfo | None = None,
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
     stop_after: int | None = None,
+    interrupted: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Run (or resume) a stage; ``stop_after`` ends early after that many steps of this
-    call (a checkpoint is written), for training in chunks. Runs under
-    ``torch.use_deterministic_algorithms(True)`` (restored afterwards)."""
+    call (a checkpoint is written), for training in chunks; ``interrupted``, asked after
+    every step of a single-process run, ends it there with a checkpoint when it says so
+    (a signal received, say). Runs under ``torch.use_deterministic_algorithms(True)``
+    (restored afterwards)."""
     previous = torch.are_deterministic_algorithms_enabled()
     # The backward of advanced indexing accumulates with atomics on the CPU unless
     # deterministic algorithms are on: without them two identical runs differ (1e-4).
     os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", CUBLAS_WORKSPACE)
     torch.use_deterministic_algorithms(True)
     try:
-        return _train(task, config, Path(run_dir), resume, info or DistInfo(), progress, stop_after)
+        return _train(
+            task,
+            config,
+            Path(run_dir),
+            resume,
+            info or DistInfo(),
+            progress,
+            stop_after,
+            interrupted,
+        )
     finally:
         torch.use_deterministic_algorithms(previous)
 
@@ -248,6 +263,7 @@ def _train(
     info: DistInfo,
     progress: Callable[[int, int, dict[str, float]], None] | None,
     stop_after: int | None,
+    interrupted: Callable[[], bool] | None,
 ) -> RunResult:
     if config.batch_size % info.world_size:
         raise TrainingError(
@@ -295,10 +311,16 @@ def _train(
             progress(step + 1, config.steps, metrics)
         done = step + 1
         reason = task.stop_reason()
-        if done % config.checkpoint_every == 0 or done == end or reason is not None:
+        # Processes of a distributed run could see a signal at different steps: only a
+        # single process stops on request (a distributed one ends as torchrun ends it).
+        asked = interrupted is not None and info.world_size == 1 and interrupted()
+        if done % config.checkpoint_every == 0 or done == end or reason is not None or asked:
             if info.is_main:
                 _save_checkpoint(run_dir, model, optimizer, scheduler, task, done, skipped)
             barrier(info)
+        if asked and done < config.steps:
+            seconds = time.perf_counter() - tic
+            return RunResult(run_dir / WEIGHTS_FILE, done, skipped, seconds, interrupted=True)
         if reason is not None:
             if info.is_main:
                 text = f"stopped after step {done}: {reason}\n"

@@ -419,12 +419,14 @@ def run_pretrain(
     device: torch.device | str = "cpu",
     stop_after: int | None = None,
     flow_only: bool = False,
+    interrupted: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Feature pre-training, then flow pre-training from its weights (``out``/feature,
     ``out``/flow); the flow sub-stage's weights are the stage's result. ``stop_after`` ends
     the sub-stage in progress early (with a checkpoint) after that many steps; ``resume``
     continues it, then runs the next. ``flow_only``: the flow sub-stage alone, from
-    ``init`` (more flow pre-training for trained weights)."""
+    ``init`` (more flow pre-training for trained weights). ``interrupted``: see
+    :func:`salientvo.train.loop.train`."""
     info = info or DistInfo()
     out = Path(out)
     if flow_only and init is None:
@@ -448,7 +450,9 @@ def run_pretrain(
         can_resume = resume and (run_dir / CHECKPOINT_DIR).is_dir()
         if info.is_main:
             _write_run_files(run_dir, recipe, f"pretrain-{name}", stage, task, weights, can_resume)
-        result = train(task, stage.optim, run_dir, can_resume, info, progress, stop_after)
+        result = train(
+            task, stage.optim, run_dir, can_resume, info, progress, stop_after, interrupted
+        )
         if result.steps_done < stage.optim.steps:  # stopped early: resume goes on from here
             return result
         weights = result.weights
@@ -471,12 +475,14 @@ def run_pose_stage(
     stop_after: int | None = None,
     photos: str | os.PathLike[str] | None = None,
     monitor: TrainingMonitor | None = None,
+    interrupted: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Pose-only training (``stage="pose"``) or salient refining (``"refine"``);
     ``data`` is a folder of sequences in any layout the readers know, or data sources with
     sampling weights (:class:`~salientvo.train.clips.DataSource`); ``photos`` feeds the
     recipe's photo flow term, where it has one; ``monitor`` measures the model during
-    training and may stop it (:class:`TrainingMonitor`)."""
+    training and may stop it (:class:`TrainingMonitor`); ``interrupted``: see
+    :func:`salientvo.train.loop.train`."""
     info = info or DistInfo()
     settings = recipe.pose if stage == "pose" else recipe.refine
     if isinstance(data, DataSource):
@@ -498,4 +504,4 @@ def run_pose_stage(
     run_dir = Path(out)
     if info.is_main:
         _write_run_files(run_dir, recipe, stage, settings, task, init, resume)
-    return train(task, settings.optim, run_dir, resume, info, progress, stop_after)
+    return train(task, settings.optim, run_dir, resume, info, progress, stop_after, interrupted)
