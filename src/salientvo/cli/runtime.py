@@ -119,19 +119,21 @@ class ReceivedSignals:
 
 
 @contextlib.contextmanager
-def interruptions_raise() -> Iterator[ReceivedSignals]:
-    """Within the block, SIGINT raises KeyboardInterrupt and SIGTERM :class:`Terminated`
-    (so that finished work can be written) instead of ending the process, and each is
-    recorded in the yielded :class:`ReceivedSignals`; the previous handlers are restored
-    after. Outside the main thread signals cannot be handled: nothing changes there."""
+def _signals_handled(raise_first: bool) -> Iterator[ReceivedSignals]:
+    """SIGINT and SIGTERM recorded in the yielded :class:`ReceivedSignals` within the
+    block, raised at once (``raise_first``) or from the second one on; the previous
+    handlers restored after. Outside the main thread signals cannot be handled: nothing
+    changes there."""
     received = ReceivedSignals()
     if threading.current_thread() is not threading.main_thread():
         yield received
         return
 
     def handler(signum: int, _frame: object) -> None:
+        again = received.signum is not None
         received.signum = signum
-        received.raise_if_received()
+        if raise_first or again:
+            received.raise_if_received()
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -141,30 +143,21 @@ def interruptions_raise() -> Iterator[ReceivedSignals]:
             signal.signal(signum, old)
 
 
-@contextlib.contextmanager
-def interruptions_recorded() -> Iterator[ReceivedSignals]:
+def interruptions_raise() -> contextlib.AbstractContextManager[ReceivedSignals]:
+    """Within the block, SIGINT raises KeyboardInterrupt and SIGTERM :class:`Terminated`
+    (so that finished work can be written) instead of ending the process, and each is
+    recorded in the yielded :class:`ReceivedSignals`; the previous handlers are restored
+    after. Outside the main thread signals cannot be handled: nothing changes there."""
+    return _signals_handled(raise_first=True)
+
+
+def interruptions_recorded() -> contextlib.AbstractContextManager[ReceivedSignals]:
     """Within the block, the first SIGINT or SIGTERM is only recorded in the yielded
     :class:`ReceivedSignals`, for a loop that asks between its steps and stops cleanly
     (training: its checkpoint written); a second one raises as in
     :func:`interruptions_raise`. The previous handlers are restored after; outside the
     main thread nothing changes."""
-    received = ReceivedSignals()
-    if threading.current_thread() is not threading.main_thread():
-        yield received
-        return
-
-    def handler(signum: int, _frame: object) -> None:
-        if received.signum is not None:
-            received.signum = signum
-            received.raise_if_received()
-        received.signum = signum
-
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield received
-    finally:
-        for signum, old in previous.items():
-            signal.signal(signum, old)
+    return _signals_handled(raise_first=False)
 
 
 def interruption_status(signum: int | None) -> int:
