@@ -3,12 +3,14 @@
 It takes the network's place in :class:`~salientvo.vo.odometry.VisualOdometry` on any
 sequence, real ones included: each frame's patch centres are Shi-Tomasi corners, and an
 edge's δ moves its current reprojection to where pyramidal Lucas-Kanade tracks the source
-patch's centre in the target frame, started from that reprojection. Σ is 1 where the track
-passes a forward-backward check (tracked back, it lands within ``fb_tolerance_px`` image
-pixels of the source centre) and 0 elsewhere. The odometry's geometry (graph, keyframes,
-motion model, bundle adjustment) runs unchanged on top of it, so on sequences without
-depth, where :class:`~salientvo.eval.oracle.FlowOracle` cannot answer, it separates what the
-geometry can do with a classical front end from what the network gives.
+patch's centre in the target frame: link by link through the frames between (cached per
+frame pair), then refined against the source image. Σ is 0 where a link fails its
+forward-backward check (tracked back, it lands farther than ``fb_tolerance_px`` image pixels
+from where it started) or the refinement moves the track too far, and otherwise a Cauchy
+weight on the distance from the current reprojection. The odometry's geometry (graph,
+keyframes, motion model, bundle adjustment) runs unchanged on top of it, so on sequences
+without depth, where :class:`~salientvo.eval.oracle.FlowOracle` cannot answer, it separates
+what the geometry can do with a classical front end from what the network gives.
 """
 
 from __future__ import annotations

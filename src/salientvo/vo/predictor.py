@@ -15,6 +15,7 @@ network predictor: its architecture's, e.g. DPVO's K/4), which the odometry foll
 
 from __future__ import annotations
 
+import functools
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -40,16 +41,18 @@ class FlowRequest:
     coords: torch.Tensor  # (E, P, P, 2) current reprojections (feature pixels)
     hidden: torch.Tensor  # (E, D)
 
+    @functools.cached_property
     def _ids(self) -> torch.Tensor:
+        """(n,) ``frame_ids`` as a tensor, made once per request."""
         return torch.tensor(self.frame_ids, dtype=torch.long, device=self.patch.device)
 
     def source_frames(self) -> torch.Tensor:
         """(E,) the permanent id of each edge's source frame."""
-        return self._ids()[self.source]
+        return self._ids[self.source]
 
     def target_frames(self) -> torch.Tensor:
         """(E,) the permanent id of each edge's target frame."""
-        return self._ids()[self.target]
+        return self._ids[self.target]
 
     def local_patches(self) -> torch.Tensor:
         """(E,) each edge's patch index within its source frame."""
