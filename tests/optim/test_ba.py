@@ -118,8 +118,11 @@ def test_training_preset_damps_harder():
 # ---------------------------------------------------- the reference solver (scipy)
 
 
-def numpy_residuals(p: SyntheticBAProblem, x: np.ndarray, sqrt_w: np.ndarray) -> np.ndarray:
-    """Weighted residuals written independently with 4×4 matrices and scipy's expm."""
+def numpy_residuals(
+    p: SyntheticBAProblem, x: np.ndarray, sqrt_w: np.ndarray, axes: np.ndarray | None = None
+) -> np.ndarray:
+    """Weighted residuals written independently with 4×4 matrices and scipy's expm; with
+    ``axes`` (E, 2, 2), each residual's components along the edge's two axes."""
     from scipy.linalg import expm
 
     free = np.nonzero(p.free_poses.numpy())[0]
@@ -140,7 +143,10 @@ def numpy_residuals(p: SyntheticBAProblem, x: np.ndarray, sqrt_w: np.ndarray) ->
     Tinv = np.linalg.inv(T[tgt])
     Xc = np.einsum("eij,ej->ei", Tinv[:, :3, :3], Xw) + Tinv[:, :3, 3]
     proj = np.stack([fx * Xc[:, 0] / Xc[:, 2] + cx, fy * Xc[:, 1] / Xc[:, 2] + cy], 1)
-    return (sqrt_w * (p.targets.numpy() - proj)).reshape(-1)
+    r = p.targets.numpy() - proj
+    if axes is not None:
+        r = np.einsum("eab,eb->ea", axes, r)
+    return (sqrt_w * r).reshape(-1)
 
 
 def test_weighted_noisy_solution_equals_scipy_least_squares():
@@ -251,6 +257,143 @@ def test_schur_step_equals_a_dense_solve_of_the_full_normal_equations():
     expected_d = p.inv_depth_init + step[6 * n :]
     torch.testing.assert_close(ours.T_world_cam.data[free], expected_T.data, atol=1e-9, rtol=0)
     torch.testing.assert_close(ours.inv_depth, expected_d, atol=1e-9, rtol=0)
+
+
+# ------------------------------------------------------------------ oriented weights
+
+
+def random_axes(E: int, seed: int) -> torch.Tensor:
+    """(E, 2, 2) rotations by random angles: rows e_0 = (cos θ, sin θ), e_1 = (-sin θ, cos θ)."""
+    theta = 2 * np.pi * torch.rand(E, generator=torch.Generator().manual_seed(seed), dtype=F64)
+    c, s = torch.cos(theta), torch.sin(theta)
+    return torch.stack([torch.stack([c, s], 1), torch.stack([-s, c], 1)], 1)
+
+
+def test_axes_on_the_image_axes_give_the_per_axis_solution_bit_for_bit():
+    p = make_synthetic_ba_problem(SyntheticBAConfig(target_noise_px=0.5, weight_min=0.1, seed=3))
+    eye = torch.eye(2, dtype=F64).expand(len(p.edges), 2, 2)
+    plain = solve(p, BAConfig(iterations=4))
+    oriented = solve(p, BAConfig(iterations=4), axes=eye)
+    assert torch.equal(plain.T_world_cam.data, oriented.T_world_cam.data)
+    assert torch.equal(plain.inv_depth, oriented.inv_depth)
+    assert plain.status.costs == oriented.status.costs
+
+
+def test_swapped_axes_with_swapped_weights_and_isotropic_weights_on_any_axes_agree():
+    p = make_synthetic_ba_problem(SyntheticBAConfig(target_noise_px=0.5, weight_min=0.1, seed=4))
+    E = len(p.edges)
+    plain = solve(p, BAConfig(iterations=4))
+    swap = torch.tensor([[0.0, 1.0], [1.0, 0.0]], dtype=F64).expand(E, 2, 2)
+    swapped = solve(p, BAConfig(iterations=4), axes=swap, weights=p.weights.flip(1))
+    torch.testing.assert_close(swapped.T_world_cam.data, plain.T_world_cam.data, atol=1e-12, rtol=0)
+    torch.testing.assert_close(swapped.inv_depth, plain.inv_depth, atol=1e-12, rtol=0)
+    iso = p.weights[:, :1].expand(E, 2)
+    a = solve(p, BAConfig(iterations=4), weights=iso)
+    b = solve(p, BAConfig(iterations=4), weights=iso, axes=random_axes(E, 0))
+    torch.testing.assert_close(b.T_world_cam.data, a.T_world_cam.data, atol=1e-12, rtol=0)
+    torch.testing.assert_close(b.inv_depth, a.inv_depth, atol=1e-12, rtol=0)
+
+
+def test_errors_along_each_edges_zero_weight_axis_leave_the_truth_exact():
+    """Every target is moved by up to 20 px along its own random direction (an image edge's
+    aperture problem); zero weight along that direction and full weight across it is the
+    exact problem again, while per-axis weights see the whole error."""
+    p = make_synthetic_ba_problem(SyntheticBAConfig(seed=6))
+    E = len(p.edges)
+    axes = random_axes(E, 1)
+    along = axes[:, 1]
+    shift = 20.0 * (2 * torch.rand(E, 1, generator=torch.Generator().manual_seed(2)) - 1)
+    targets = p.targets + shift.to(F64) * along
+    weights = torch.tensor([1.0, 0.0], dtype=F64).expand(E, 2)
+    result = solve(p, BAConfig(iterations=20), targets=targets, weights=weights, axes=axes)
+    err = max_pose_error(p.T_world_cam_true, result.T_world_cam)
+    assert err.translation_m < 1e-6 and err.rotation_deg < 1e-6
+    assert (result.inv_depth - p.inv_depth_true)[p.observed].abs().max() < 1e-6
+    assert result.status.costs[-1] < 1e-12
+    per_axis = solve(p, BAConfig(iterations=20), targets=targets)
+    assert max_pose_error(p.T_world_cam_true, per_axis.T_world_cam).translation_m > 1e-2
+
+
+def test_oriented_weighted_solution_equals_scipy_least_squares():
+    from scipy.optimize import least_squares
+
+    cfg = SyntheticBAConfig(
+        num_frames=6, patches_per_frame=20, target_noise_px=0.5, weight_min=0.05, seed=8
+    )
+    p = make_synthetic_ba_problem(cfg)
+    axes = random_axes(len(p.edges), 3)
+    ours = solve(p, BAConfig(iterations=40, pose_damping=1e-9), axes=axes)
+    n_free = int(p.free_poses.sum())
+    x0 = np.concatenate([np.zeros(6 * n_free), p.inv_depth_init.numpy()])
+    sqrt_w = np.sqrt(p.weights.numpy())
+    ref = least_squares(
+        lambda x: numpy_residuals(p, x, sqrt_w, axes.numpy()),
+        x0,
+        jac="3-point",
+        method="trf",
+        x_scale="jac",
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+        max_nfev=200,
+    )
+    ours_x = _as_tangent(p, ours)
+    ours_cost = 0.5 * float((numpy_residuals(p, ours_x, sqrt_w, axes.numpy()) ** 2).sum())
+    assert ours_cost == pytest.approx(ref.cost, rel=1e-9)
+    obs = p.observed
+    d_ref = torch.as_tensor(ref.x[6 * n_free :])
+    torch.testing.assert_close(ours.inv_depth[obs], d_ref[obs], rtol=1e-9, atol=0)
+    T_ref = p.T_world_cam_init.retract(_tangent_from_scipy(p, ref.x))
+    err = max_pose_error(T_ref, ours.T_world_cam)
+    assert err.translation_m < 1e-10 and err.rotation_deg < 1e-9
+    # the per-axis solution of the same weights is another minimum
+    plain = solve(p, BAConfig(iterations=40, pose_damping=1e-9))
+    assert max_pose_error(plain.T_world_cam, ours.T_world_cam).translation_m > 1e-5
+
+
+def test_gradcheck_through_oriented_ba_steps_with_respect_to_targets_weights_and_axes():
+    cfg = SyntheticBAConfig(
+        num_frames=3,
+        patches_per_frame=4,
+        target_noise_px=0.5,
+        weight_min=0.2,
+        image_size=(240, 320),
+        intrinsics=(160.0, 160.0, 160.0, 120.0),
+        seed=2,
+    )
+    p = make_synthetic_ba_problem(cfg)
+    targets = p.targets.clone().requires_grad_(True)
+    weights = p.weights.clone().requires_grad_(True)
+    g = torch.Generator().manual_seed(0)
+    theta = (2 * np.pi * torch.rand(len(p.edges), generator=g, dtype=F64)).requires_grad_(True)
+
+    def run(t, w, th):
+        c, s = torch.cos(th), torch.sin(th)
+        axes = torch.stack([torch.stack([c, s], 1), torch.stack([-s, c], 1)], 1)
+        out = solve(p, BAConfig(iterations=2), targets=t, weights=w, axes=axes)
+        return out.T_world_cam.data[p.free_poses], out.inv_depth
+
+    assert torch.autograd.gradcheck(run, (targets, weights, theta), eps=1e-6, atol=1e-5, rtol=1e-4)
+
+
+def test_bad_axes_raise_or_are_masked():
+    p = make_synthetic_ba_problem(SyntheticBAConfig(num_frames=3, patches_per_frame=4))
+    E = len(p.edges)
+    axes = random_axes(E, 5)
+    with pytest.raises(ValueError, match=rf"axes must have shape \({E}, 2, 2\)"):
+        solve(p, BAConfig(iterations=1), axes=axes[:-1])
+    with pytest.raises(ValueError, match="orthonormal"):
+        solve(p, BAConfig(iterations=1), axes=2 * axes)
+    with pytest.raises(TypeError, match="share one dtype"):
+        solve(p, BAConfig(iterations=1), axes=axes.float())
+    nan_axes = axes.clone()
+    nan_axes[1, 0, 0] = float("nan")
+    result = solve(p, BAConfig(iterations=2), axes=nan_axes)
+    assert result.status.edges_bad_input == 1
+    bad = torch.zeros(E, dtype=torch.bool)
+    bad[1] = True
+    clean = solve(without_edges(p, bad), BAConfig(iterations=2), axes=axes[~bad])
+    torch.testing.assert_close(result.T_world_cam.data, clean.T_world_cam.data, atol=1e-12, rtol=0)
 
 
 # -------------------------------------------------------------------------- gradients

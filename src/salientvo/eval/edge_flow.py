@@ -15,7 +15,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import torch
@@ -174,7 +174,7 @@ class TrueDeltaAudit(EdgeAudit):
     def intervene(self, request, out, truth, visible):
         now = request.coords[:, self.patch_radius, self.patch_radius]
         delta = torch.where(visible[:, None], truth - now, out.delta)
-        return FlowPrediction(delta, out.weight, out.hidden)
+        return replace(out, delta=delta)
 
 
 class TrueGateAudit(EdgeAudit):
@@ -185,7 +185,7 @@ class TrueGateAudit(EdgeAudit):
         now = request.coords[:, self.patch_radius, self.patch_radius]
         landed = (now + out.delta - truth).norm(dim=1) <= GATE_PX
         keep = (visible & landed)[:, None]
-        return FlowPrediction(out.delta, torch.where(keep, out.weight, 0.0), out.hidden)
+        return replace(out, weight=torch.where(keep, out.weight, 0.0))
 
 
 class TrueVisibilityAudit(EdgeAudit):
@@ -193,7 +193,7 @@ class TrueVisibilityAudit(EdgeAudit):
     point cannot be seen in the target frame (occluded, behind it or out of its view)."""
 
     def intervene(self, request, out, truth, visible):
-        return FlowPrediction(out.delta, _zero_where_hidden(out.weight, visible), out.hidden)
+        return replace(out, weight=_zero_where_hidden(out.weight, visible))
 
 
 class TrueDeltaVisibilityAudit(TrueDeltaAudit):
@@ -203,7 +203,7 @@ class TrueDeltaVisibilityAudit(TrueDeltaAudit):
     def intervene(self, request, out, truth, visible):
         true_delta = super().intervene(request, out, truth, visible)
         weight = _zero_where_hidden(out.weight, visible)
-        return FlowPrediction(true_delta.delta, weight, out.hidden)
+        return replace(true_delta, weight=weight)
 
 
 def _zero_where_hidden(weight: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:

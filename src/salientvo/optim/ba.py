@@ -2,7 +2,10 @@
 
 Solves ``T*, d* = argmin Σ_(i,j,k)∈E ‖P̂_k^ij − P̃_k^ij(T, d)‖²_Σ`` where ``P̂`` are the target
 pixels predicted by the network, ``P̃`` the reprojection of the centre of patch k of frame
-i into frame j, and ``Σ`` (E, 2) per-edge, per-axis weights (inverse variances).
+i into frame j, and ``Σ`` (E, 2) per-edge, per-axis weights (inverse variances): on the
+image axes, or, where ``axes`` are given, on each edge's own pair of orthonormal
+directions, ``‖r‖²_Σ = Σ_a w_a (e_a · r)²`` (an oriented information matrix
+``Rᵀ diag(w) R``, R's rows e_a: e.g. full weight across an image edge and little along it).
 
 Method: Gauss-Newton with Levenberg-Marquardt damping. The inverse depths, one per patch,
 have a diagonal block in the normal equations and are eliminated by the Schur complement;
@@ -72,6 +75,9 @@ class BAConfig:
                 raise ValueError(f"{name} must be non-negative")
 
 
+#: largest deviation of an edge's ``axes`` from orthonormal rows (|R Rᵀ - I|, elementwise)
+AXES_TOLERANCE = 1e-4
+
 #: DPVO trains with a stronger pose damping than it runs with.
 TRAINING_BA_CONFIG = replace(BAConfig(), pose_damping=10.0)
 
@@ -85,7 +91,8 @@ class BAStatus:
     steps_skipped: int
     damping_increases: int
     num_edges: int
-    #: edges whose target or weight was NaN, inf or negative: given zero weight
+    #: edges whose target or weight was NaN, inf or negative, or whose axes were not
+    #: finite: given zero weight
     edges_bad_input: int
     #: at the last linearisation: behind or too close to the target camera
     edges_behind_camera: int
@@ -152,9 +159,12 @@ def _linearize(
     edges: Edges,
     targets: torch.Tensor,
     weights: torch.Tensor,
+    axes: torch.Tensor | None,
     image_size: tuple[int, int] | None,
     config: BAConfig,
 ) -> _Linearization:
+    """Residuals, weights and Jacobians of every edge at the current estimate, gated;
+    with ``axes`` (E, 2, 2) the residual rows are those along each edge's axes."""
     rep = reproject(
         T_world_cam,
         intrinsics,
@@ -172,12 +182,18 @@ def _linearize(
     behind = ~rep.valid[:, 0]
     outlier = ~behind & ((residuals.norm(dim=-1) >= config.max_residual_px) | ~inside)
     keep = ~(behind | outlier)
+    J_source, J_target, J_inv_depth = rep.J_source[:, 0], rep.J_target[:, 0], rep.J_inv_depth[:, 0]
+    if axes is not None:
+        # The gates above use the residual's norm, the same on any orthonormal axes.
+        residuals = (axes @ residuals[:, :, None])[:, :, 0]
+        J_source, J_target = axes @ J_source, axes @ J_target
+        J_inv_depth = (axes @ J_inv_depth[:, :, None])[:, :, 0]
     return _Linearization(
         residuals=torch.where(keep[:, None], residuals, torch.zeros_like(residuals)),
         weights=weights * keep[:, None],
-        J_source=rep.J_source[:, 0],
-        J_target=rep.J_target[:, 0],
-        J_inv_depth=rep.J_inv_depth[:, 0],
+        J_source=J_source,
+        J_target=J_target,
+        J_inv_depth=J_inv_depth,
         behind=behind,
         outlier=outlier,
     )
@@ -305,6 +321,7 @@ def _check_inputs(
     targets: torch.Tensor,
     weights: torch.Tensor,
     free_poses: torch.Tensor,
+    axes: torch.Tensor | None,
 ) -> None:
     if len(T_world_cam.shape) != 1:
         raise ValueError(
@@ -327,16 +344,36 @@ def _check_inputs(
             )
     if free_poses.shape != (N,) or free_poses.dtype != torch.bool:
         raise ValueError(f"free_poses must be a bool tensor of shape ({N},)")
-    dtypes = {t.dtype for t in (T_world_cam.data, inv_depth, centres, targets, weights)}
+    floats = [T_world_cam.data, inv_depth, centres, targets, weights]
+    if axes is not None:
+        _check_axes(axes, E)
+        floats.append(axes)
+    dtypes = {t.dtype for t in floats}
     if len(dtypes) != 1:
         raise TypeError(
-            f"poses, inv_depth, centres, targets and weights must share one dtype, got {dtypes}"
+            "poses, inv_depth, centres, targets, weights and axes must share one dtype, "
+            f"got {dtypes}"
         )
     edges.check_bounds(N, M)
     if not bool(torch.isfinite(T_world_cam.data).all()):
         raise ValueError("T_world_cam contains non-finite values")
     if not bool(torch.isfinite(inv_depth).all()) or not bool(torch.isfinite(centres).all()):
         raise ValueError("inv_depth or centres contain non-finite values")
+
+
+def _check_axes(axes: torch.Tensor, E: int) -> None:
+    """``axes`` must be (E, 2, 2) with orthonormal rows where finite (an edge with a
+    non-finite axis is bad input: it gets zero weight)."""
+    if axes.shape != (E, 2, 2):
+        raise ValueError(
+            f"axes must have shape ({E}, 2, 2), two unit rows per edge, got {tuple(axes.shape)}"
+        )
+    axes = axes.detach()
+    finite = torch.isfinite(axes).flatten(1).all(1)
+    eye = torch.eye(2, dtype=axes.dtype, device=axes.device)
+    gram = axes[finite] @ axes[finite].transpose(1, 2)
+    if gram.numel() and float((gram - eye).abs().max()) > AXES_TOLERANCE:
+        raise ValueError("axes must hold two orthonormal rows per edge (a rotation or reflection)")
 
 
 def _weighted_cost(residuals: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
@@ -355,6 +392,7 @@ def bundle_adjust(
     free_poses: torch.Tensor | None = None,
     image_size: tuple[int, int] | None = None,
     config: BAConfig | None = None,
+    axes: torch.Tensor | None = None,
 ) -> BAResult:
     """Run ``config.iterations`` damped Gauss-Newton steps of the weighted BA.
 
@@ -369,8 +407,11 @@ def bundle_adjust(
         free_poses: (N,) bool, the poses to optimise; default all but the first.
         image_size: ``(height, width)`` for the out-of-image gate; default ``2·(cy, cx)``.
         config: solver settings.
+        axes: (E, 2, 2) optional: the axes ``weights`` apply on, two orthonormal rows per
+            edge (image directions); default the image's x and y.
 
-    Bad network output (NaN/inf or negative targets or weights) does not crash the solver:
+    Bad network output (NaN/inf or negative targets or weights, NaN/inf axes) does not
+    crash the solver:
     those edges get zero weight and ``status.edges_bad_input`` counts them. A system that
     cannot be factorised gets more damping, then the step is skipped (``status``).
     """
@@ -382,13 +423,20 @@ def bundle_adjust(
     N = T_world_cam.shape[0]
     if free_poses is None:
         free_poses = torch.arange(N, device=inv_depth.device) > 0
-    _check_inputs(T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights, free_poses)
+    _check_inputs(
+        T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights, free_poses, axes
+    )
     M = inv_depth.shape[0]
     intrinsics = intrinsics.to(T_world_cam.dtype)
 
     good = (
         torch.isfinite(targets).all(-1) & torch.isfinite(weights).all(-1) & (weights >= 0).all(-1)
     )
+    if axes is not None:
+        good &= torch.isfinite(axes).flatten(1).all(1)
+        axes = torch.where(
+            good[:, None, None], axes, torch.eye(2, dtype=axes.dtype, device=axes.device)
+        )
     targets = torch.where(good[:, None], targets, torch.zeros_like(targets))
     weights = torch.where(good[:, None], weights, torch.zeros_like(weights))
 
@@ -403,7 +451,16 @@ def bundle_adjust(
     lin = None
     for _ in range(config.iterations):
         lin = _linearize(
-            T_world_cam, inv_depth, centres, intrinsics, edges, targets, weights, image_size, config
+            T_world_cam,
+            inv_depth,
+            centres,
+            intrinsics,
+            edges,
+            targets,
+            weights,
+            axes,
+            image_size,
+            config,
         )
         costs.append(_weighted_cost(lin.residuals, lin.weights).detach())
         eqs = _accumulate(lin, edges, free_index, n, M)

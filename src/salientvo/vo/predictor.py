@@ -64,6 +64,9 @@ class FlowPrediction:
     delta: torch.Tensor  # (E, 2) feature pixels
     weight: torch.Tensor  # (E, 2) in [0, 1]
     hidden: torch.Tensor  # (E, D)
+    #: (E, 2, 2) the directions ``weight`` applies along, two orthonormal rows per edge
+    #: (the bundle adjustment's ``axes``); None: the image's x and y
+    axes: torch.Tensor | None = None
 
 
 class EdgePredictor(Protocol):

@@ -89,6 +89,7 @@ def update_step(
     graph.hidden = prediction.hidden
     graph.weight = weight
     targets = (coords[:, P // 2, P // 2] + prediction.delta).to(graph.dtype)
+    axes = None if prediction.axes is None else prediction.axes.to(graph.dtype)
     with timed(stage_seconds, "bundle adjustment"):
         result = bundle_adjust(
             state.T_world_cam,
@@ -101,6 +102,7 @@ def update_step(
             free_poses=free_poses,
             image_size=image_size,
             config=ba_config,
+            axes=axes,
         )
     graph.set_poses_and_depths(SE3(result.T_world_cam.data.detach()), result.inv_depth.detach())
     return StepResult(
