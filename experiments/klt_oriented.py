@@ -4,14 +4,14 @@
 
 The odometry (CPU preset) with the classical front end (``klt``: salientvo.eval.klt) or a
 network (``shipped`` or a weights file) on tartanair_hospital_p000 (320×240) and
-kitti_odometry_06_first51 (612×184), twice: with the per-axis Σ as in `salientvo eval`,
-and with each edge's Σ turned to the axes of the structure tensor at the patch centre in
-its source image (Lucas-Kanade's information is that tensor): the mean of the two weights
-across the strongest gradient, λmin/λmax of it along the weakest (along a straight line:
-about none). The bundle adjustment takes
-only per-axis weights, so this script rotates each edge's residual and Jacobian rows into
-those axes inside the BA's linearisation (a patch of `salientvo.optim.ba._linearize` for
-this run only). Printed: the Sim(3) ATE (m) of each trial and their mean.
+kitti_odometry_06_first51 (612×184), twice: with the per-axis Σ (the same weight on x and
+y), and with each edge's Σ turned to the axes of the structure tensor at the patch centre
+in its source image (Lucas-Kanade's information is that tensor): the mean of the two
+weights across the strongest gradient, λmin/λmax of it along the weakest (along a
+straight line: about none), handed to the bundle adjustment as the prediction's ``axes``.
+For ``klt`` the oriented arm is the front end's default (``KLTConfig.oriented``), the
+per-axis arm the front end with it off. Printed: the Sim(3) ATE (m) of each trial and
+their mean.
 """
 
 from __future__ import annotations
@@ -21,14 +21,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import cv2
-import numpy as np
 import torch
 
 import salientvo.eval.run as run
-import salientvo.optim.ba as ba
 from _common import SEQUENCES
 from salientvo.data.datasets import find_sequences
 from salientvo.eval.config import EvalConfig, Method
+from salientvo.eval.klt import KLTConfig, Orientation, structure_orientation
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
 from salientvo.vo.factory import OdometrySetup
@@ -38,77 +37,48 @@ from weights_ate import REAL
 #: the name that picks the classical front end instead of weights
 KLT = "klt"
 #: side (image pixels) of the window the structure tensor sums over (Lucas-Kanade's)
-STRUCTURE_WINDOW_PX = 21
-#: the per-edge axes of the next bundle adjustment: (E, 2, 2) rows e_strong, e_weak
-AXES: dict[str, torch.Tensor | None] = {"rows": None}
+STRUCTURE_WINDOW_PX = KLTConfig().window_px
+STRUCTURE_SOBEL_PX = KLTConfig().structure_sobel_px
 
 
 class Oriented:
-    """Forwards to ``inner`` (a flow predictor); turns its Σ to the axes of the structure
-    tensor at each patch centre in the source image: the mean of its two weights across
-    the strongest gradient, λmin/λmax of that along the weakest."""
+    """Forwards to ``inner`` (a network's flow predictor); turns its Σ to the axes of the
+    structure tensor at each patch centre in the source image: the mean of its two weights
+    across the strongest gradient, λmin/λmax of that along the weakest."""
 
-    def __init__(self, inner: FlowPredictor, window_px: int = STRUCTURE_WINDOW_PX) -> None:
+    def __init__(self, inner: FlowPredictor) -> None:
         self.inner = inner
         self.hidden_dim = inner.hidden_dim
         self.patch_radius = inner.patch_radius
         self.feature_grid = feature_grid_of(inner)
-        self.window_px = window_px
-        self.tensor: dict[int, np.ndarray] = {}
-        self.centres_px: dict[int, np.ndarray] = {}
+        self.orientation: dict[int, Orientation] = {}
 
     def add_frame(self, frame_id: int, image: torch.Tensor, generator: torch.Generator):
         centres = self.inner.add_frame(frame_id, image, generator)
         gray = cv2.cvtColor(image.permute(1, 2, 0).contiguous().numpy(), cv2.COLOR_RGB2GRAY)
-        self.tensor[frame_id] = cv2.cornerEigenValsAndVecs(gray, self.window_px, 3)
-        self.centres_px[frame_id] = self.feature_grid.feature_to_image(centres).double().numpy()
+        centres_px = self.feature_grid.feature_to_image(centres).double().numpy()
+        self.orientation[frame_id] = structure_orientation(
+            gray, centres_px, STRUCTURE_WINDOW_PX, STRUCTURE_SOBEL_PX
+        )
         return centres
 
     def drop_frame(self, frame_id: int) -> None:
         self.inner.drop_frame(frame_id)
-        self.tensor.pop(frame_id, None)
-        self.centres_px.pop(frame_id, None)
+        self.orientation.pop(frame_id, None)
 
     def predict(self, request: FlowRequest) -> FlowPrediction:
         out = self.inner.predict(request)
-        src = request.source_frames().numpy()
-        local = request.local_patches().numpy()
-        rows = np.zeros((len(src), 2, 2))
-        ratio = np.zeros(len(src))
-        for s in np.unique(src):
-            sel = np.flatnonzero(src == s)
-            uv = np.round(self.centres_px[s][local[sel]]).astype(int)
-            h, w = self.tensor[s].shape[:2]
-            x, y = np.clip(uv[:, 0], 0, w - 1), np.clip(uv[:, 1], 0, h - 1)
-            t = self.tensor[s][y, x]  # (K, 6): λ1, λ2, x1, y1, x2, y2 (unsorted)
-            first_strong = t[:, 0] >= t[:, 1]
-            rows[sel, 0] = np.where(first_strong[:, None], t[:, 2:4], t[:, 4:6])
-            rows[sel, 1] = np.where(first_strong[:, None], t[:, 4:6], t[:, 2:4])
-            lmax = np.maximum(t[:, 0], t[:, 1])
-            lmin = np.minimum(t[:, 0], t[:, 1])
-            ratio[sel] = np.clip(lmin / np.maximum(lmax, 1e-12), 0.0, 1.0)
-        AXES["rows"] = torch.as_tensor(rows, dtype=torch.float32)
-        confidence = out.weight.mean(1)
-        weight = torch.stack([confidence, confidence * torch.as_tensor(ratio).float()], 1)
-        return replace(out, weight=weight)
-
-
-_plain = ba._linearize
-
-
-def _oriented_linearize(*args, **kwargs):
-    lin = _plain(*args, **kwargs)
-    rows = AXES["rows"]
-    if rows is None:
-        return lin
-    R = rows.to(lin.residuals.dtype)
-    return replace(
-        lin,
-        residuals=(R @ lin.residuals[:, :, None])[:, :, 0],
-        J_source=R @ lin.J_source,
-        J_target=R @ lin.J_target,
-        J_inv_depth=(R @ lin.J_inv_depth[:, :, None])[:, :, 0],
-    )
+        src = request.source_frames().tolist()
+        local = request.local_patches()
+        axes = torch.zeros(len(src), 2, 2)
+        scale = torch.zeros(len(src), 2)
+        for s in set(src):
+            sel = torch.tensor([f == s for f in src])
+            orientation = self.orientation[s]
+            axes[sel] = torch.as_tensor(orientation.axes[local[sel].numpy()]).float()
+            scale[sel] = torch.as_tensor(orientation.scale[local[sel].numpy()]).float()
+        confidence = out.weight.mean(1, keepdim=True)
+        return replace(out, weight=confidence * scale, axes=axes)
 
 
 def _track(weights: str | None, arm: str, trials: int, out: Path) -> None:
@@ -131,8 +101,8 @@ def main() -> None:
     args = parser.parse_args()
     plain_klt, plain_build = run.KLTPredictor, run.build_odometry
 
-    def oriented_klt(num_patches: int) -> Oriented:
-        return Oriented(plain_klt(num_patches))
+    def per_axis_klt(num_patches: int):
+        return plain_klt(num_patches, KLTConfig(oriented=False))
 
     def oriented_build(*a, **k) -> OdometrySetup:
         setup = plain_build(*a, **k)
@@ -141,14 +111,11 @@ def main() -> None:
 
     for index, weights in enumerate(args.weights):
         out = args.out / f"w{index}"
-        run.KLTPredictor, run.build_odometry, ba._linearize = plain_klt, plain_build, _plain
+        run.KLTPredictor, run.build_odometry = per_axis_klt, plain_build
         _track(weights, "per-axis", args.trials, out)
-        run.KLTPredictor, run.build_odometry, ba._linearize = (
-            oriented_klt,
-            oriented_build,
-            _oriented_linearize,
-        )
+        run.KLTPredictor, run.build_odometry = plain_klt, oriented_build
         _track(weights, "oriented", args.trials, out)
+    run.KLTPredictor, run.build_odometry = plain_klt, plain_build
 
 
 if __name__ == "__main__":

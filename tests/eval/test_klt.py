@@ -12,7 +12,12 @@ import torch
 from salientvo.data.synthetic.sequence import SynthConfig, render_sequence
 from salientvo.data.tartanair import read_tartanair
 from salientvo.eval.config import CONFIG_FILE, RESOLVED_KEY, EvalConfig, Method
-from salientvo.eval.klt import BORDER_FEATURE_PX, KLTConfig, KLTPredictor
+from salientvo.eval.klt import (
+    BORDER_FEATURE_PX,
+    KLTConfig,
+    KLTPredictor,
+    structure_orientation,
+)
 from salientvo.eval.oracle import FlowOracle
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
@@ -82,8 +87,8 @@ def test_tracks_land_where_the_truth_does(sequence, frames) -> None:
 
 
 def test_robust_confidence_falls_with_the_residual(sequence) -> None:
-    klt, _ = _both(sequence, (0, 1), KLTConfig(robust_scale_px=2.0))
-    plain, _ = _both(sequence, (0, 1), KLTConfig(robust_scale_px=None))
+    klt, _ = _both(sequence, (0, 1), KLTConfig(robust_scale_px=2.0, oriented=False))
+    plain, _ = _both(sequence, (0, 1), KLTConfig(robust_scale_px=None, oriented=False))
     zero = _request((0, 1), 1, torch.zeros(M, 2))
     target = zero.coords[:, 1, 1] + plain.predict(zero).delta
     ok = plain.predict(zero).weight[:, 0] > 0
@@ -93,6 +98,42 @@ def test_robust_confidence_falls_with_the_residual(sequence) -> None:
     assert torch.allclose(two_off.weight[ok], torch.full((int(ok.sum()), 2), 0.5), atol=1e-4)
     assert torch.allclose(two_off.delta[ok], torch.tensor([[-2.0, 0.0]]).expand(int(ok.sum()), 2))
     assert (on_target.weight[~ok] == 0).all()
+
+
+def test_structure_orientation_of_a_straight_edge_a_corner_and_a_flat_window() -> None:
+    """A straight step edge at 30°: all the information across it, none along it; a
+    corner of two perpendicular edges: both directions; a flat window: none."""
+    h = w = 101
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    angle = np.deg2rad(30.0)
+    normal = np.array([np.cos(angle), np.sin(angle)])
+    edge = np.where((x - 50) * normal[0] + (y - 50) * normal[1] > 0, 200, 50).astype(np.uint8)
+    corner = np.where((x > 50) ^ (y > 50), 200, 50).astype(np.uint8)
+    flat = np.full((h, w), 120, np.uint8)
+    centre = np.array([[50.0, 50.0]])
+    on_edge = structure_orientation(edge, centre, 21, 3)
+    assert abs(abs(float(on_edge.axes[0, 0] @ normal)) - 1) < 1e-3
+    assert abs(float(on_edge.axes[0, 1] @ normal)) < 0.05
+    assert on_edge.scale[0, 0] == 1 and on_edge.scale[0, 1] < 0.05  # aliased: not 0
+    np.testing.assert_allclose(on_edge.axes[0] @ on_edge.axes[0].T, np.eye(2), atol=1e-5)
+    at_corner = structure_orientation(corner, centre, 21, 3)
+    assert at_corner.scale[0, 1] > 0.9
+    nothing = structure_orientation(flat, centre, 21, 3)
+    assert (nothing.scale == 0).all()
+
+
+def test_oriented_confidence_keeps_the_weight_across_and_scales_it_along(sequence) -> None:
+    oriented, _ = _both(sequence, (0, 1))
+    plain, _ = _both(sequence, (0, 1), KLTConfig(oriented=False))
+    request = _request((0, 1), 1, torch.zeros(M, 2) + torch.tensor([10.0, 8.0]))
+    a, b = oriented.predict(request), plain.predict(request)
+    assert b.axes is None and a.axes is not None and a.axes.shape == (M, 2, 2)
+    assert torch.equal(a.delta, b.delta)
+    torch.testing.assert_close(a.axes @ a.axes.transpose(1, 2), torch.eye(2).expand(M, 2, 2))
+    ratio = oriented.orientation[0].scale[:, 1]
+    torch.testing.assert_close(a.weight[:, 0], b.weight[:, 0])
+    torch.testing.assert_close(a.weight[:, 1], b.weight[:, 1] * torch.as_tensor(ratio).float())
+    assert float(ratio.min()) > 0 and float(ratio.max()) <= 1  # corners: both directions
 
 
 def test_an_unrelated_frame_fails_the_forward_backward_check(sequence) -> None:

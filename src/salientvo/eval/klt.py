@@ -7,7 +7,12 @@ patch's centre in the target frame: link by link through the frames between (cac
 frame pair), then refined against the source image. Σ is 0 where a link fails its
 forward-backward check (tracked back, it lands farther than ``fb_tolerance_px`` image pixels
 from where it started) or the refinement moves the track too far, and otherwise a Cauchy
-weight on the distance from the current reprojection. The odometry's geometry (graph,
+weight on the distance from the current reprojection. That weight is oriented as
+Lucas-Kanade's own information (the structure tensor of the source image around the patch
+centre): in full across the strongest gradient, scaled by the tensor's λmin/λmax along the
+weakest, so a corner counts in both directions and a patch on a straight image edge only
+across it (the aperture problem; the bundle adjustment takes these axes). The odometry's
+geometry (graph,
 keyframes, motion model, bundle adjustment) runs unchanged on top of it, so on sequences
 without depth, where :class:`~salientvo.eval.oracle.FlowOracle` cannot answer, it separates
 what the geometry can do with a classical front end from what the network gives.
@@ -49,6 +54,52 @@ class KLTConfig:
     refine_from_source: bool = True
     #: a refinement that moves the chained track farther than this (image pixels) drops it
     refine_tolerance_px: float = 2.0
+    #: Σ on the axes of the source's structure tensor (else the same weight on x and y)
+    oriented: bool = True
+    #: Sobel aperture of the structure tensor's gradients (its window: ``window_px``)
+    structure_sobel_px: int = 3
+
+
+@dataclass(frozen=True)
+class Orientation:
+    """Where a frame's patch centres are sure: the structure tensor's eigenvectors and
+    how much of the strongest direction's information the weakest has."""
+
+    axes: np.ndarray  # (M, 2, 2) rows: the strongest gradient's direction, then the weakest
+    #: (M, 2) the factor on the weight along each: 1 and λmin / λmax (0 and 0 in a window
+    #: without gradient)
+    scale: np.ndarray
+
+
+def structure_orientation(
+    gray: np.ndarray, centres_px: np.ndarray, window_px: int, sobel_px: int
+) -> Orientation:
+    """The structure tensor of ``gray`` (Sobel gradients, summed over a ``window_px``
+    square) at each of ``centres_px`` (M, 2) (image pixels, rounded and kept inside the
+    image), decomposed in closed form: the strongest direction at angle
+    ½·atan2(2 Ixy, Ixx − Iyy), eigenvalues ½(Ixx + Iyy ± √((Ixx − Iyy)² + 4 Ixy²))."""
+    image = gray.astype(np.float32)
+    gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=sobel_px)
+    gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=sobel_px)
+    h, w = gray.shape
+    uv = np.round(centres_px).astype(int)
+    rows, cols = np.clip(uv[:, 1], 0, h - 1), np.clip(uv[:, 0], 0, w - 1)
+    window = (window_px, window_px)
+
+    def summed(product: np.ndarray) -> np.ndarray:
+        box = cv2.boxFilter(product, -1, window, normalize=False, borderType=cv2.BORDER_REFLECT)
+        return box[rows, cols].astype(np.float64)
+
+    xx, yy, xy = summed(gx * gx), summed(gy * gy), summed(gx * gy)
+    theta = 0.5 * np.arctan2(2 * xy, xx - yy)
+    c, s = np.cos(theta), np.sin(theta)
+    axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)
+    root = np.sqrt((xx - yy) ** 2 + 4 * xy**2)
+    lmax, lmin = 0.5 * (xx + yy + root), 0.5 * (xx + yy - root)
+    flat = lmax <= 0  # no gradient in the window: no information either way
+    ratio = np.clip(lmin / np.where(flat, 1.0, lmax), 0.0, 1.0)
+    scale = np.where(flat[:, None], 0.0, np.stack([np.ones_like(ratio), ratio], axis=1))
+    return Orientation(axes, scale)
 
 
 @dataclass(frozen=True)
@@ -68,6 +119,7 @@ class KLTPredictor:
         self.config = config or KLTConfig()
         self.gray: dict[int, np.ndarray] = {}
         self.centres_px: dict[int, np.ndarray] = {}
+        self.orientation: dict[int, Orientation] = {}
         self.tracks: dict[tuple[int, int], Track] = {}
         c = self.config
         self.lk_params = {
@@ -108,12 +160,17 @@ class KLTPredictor:
             found = np.concatenate([found, extra])
         self.gray[frame_id] = gray
         self.centres_px[frame_id] = found
+        if self.config.oriented:
+            self.orientation[frame_id] = structure_orientation(
+                gray, found, self.config.window_px, self.config.structure_sobel_px
+            )
         return image_to_feature(torch.as_tensor(found)).float()
 
     def drop_frame(self, frame_id: int) -> None:
         # its tracks into other frames stay (their chains are done); as a source it is gone
         self.gray.pop(frame_id, None)
         self.centres_px.pop(frame_id, None)
+        self.orientation.pop(frame_id, None)
         self.tracks = {k: v for k, v in self.tracks.items() if k[0] != frame_id}
 
     def _link(self, a: int, b: int, uv: np.ndarray) -> Track:
@@ -189,8 +246,17 @@ class KLTPredictor:
             residual = np.linalg.norm(delta, axis=1) / self.config.robust_scale_px
             confidence /= 1.0 + residual**2
         weight = np.repeat(confidence[:, None], 2, axis=1)
+        axes = None
+        if self.config.oriented:
+            axes = np.zeros((len(src), 2, 2))
+            for s in np.unique(src):
+                sel = np.flatnonzero(src == s)
+                orientation = self.orientation[s]
+                axes[sel] = orientation.axes[local[sel]]
+                weight[sel] *= orientation.scale[local[sel]]
         return FlowPrediction(
             delta=torch.as_tensor(delta, dtype=torch.float32),
             weight=torch.as_tensor(weight, dtype=torch.float32),
             hidden=torch.zeros(len(src), 0),
+            axes=None if axes is None else torch.as_tensor(axes, dtype=torch.float32),
         )
