@@ -319,6 +319,41 @@ def _mid_flow_photo_light() -> Recipe:
 MID_FLOW_PHOTO_LIGHT_RECIPE = _mid_flow_photo_light()
 
 
+#: pose steps of `long-flow-confidence` (the Σ head alone: a fraction of a full step's cost)
+CONFIDENCE_POSE_STEPS = 1000
+#: its learning rate over the anchored stages': one linear layer moves, nothing it feeds
+#: but Σ, so it may move faster
+CONFIDENCE_LR_FACTOR = 10.0
+
+
+def _long_flow_confidence() -> Recipe:
+    """`long-flow`'s pose and refining stages training the confidence head alone, from a
+    finished flow pre-training (``--init``): δ and the features stay as the
+    self-supervised stage left them (on hospital, the nearest to the true epipolar lines
+    any stage gave), and the pose loss teaches only which edges to trust
+    (docs/experiments/classical-front-end.md: the confidence-weighted error is the gap)."""
+    r = LONG_FLOW_RECIPE
+    pose = replace(
+        r.pose,
+        confidence_only=True,
+        optim=replace(
+            r.pose.optim,
+            steps=CONFIDENCE_POSE_STEPS,
+            checkpoint_every=250,
+            lr=CONFIDENCE_LR_FACTOR * r.pose.optim.lr,
+        ),
+    )
+    refine = replace(
+        r.refine,
+        confidence_only=True,
+        optim=replace(r.refine.optim, lr=CONFIDENCE_LR_FACTOR * r.refine.optim.lr),
+    )
+    return replace(r, name="long-flow-confidence", pose=pose, refine=refine)
+
+
+LONG_FLOW_CONFIDENCE_RECIPE = _long_flow_confidence()
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -338,5 +373,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         MID_FLOW_RECIPE,
         MID_FLOW_PHOTO_RECIPE,
         MID_FLOW_PHOTO_LIGHT_RECIPE,
+        LONG_FLOW_CONFIDENCE_RECIPE,
     )
 }

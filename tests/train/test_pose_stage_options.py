@@ -18,7 +18,7 @@ from salientvo.train.clips import (
     read_training_sequences,
     sample_clip_frames,
 )
-from salientvo.train.config import Encoder, PerturbedStart, PoseLossConfig
+from salientvo.train.config import Encoder, PerturbedStart, PhotoFlowConfig, PoseLossConfig
 from salientvo.train.distributed import DistInfo
 from salientvo.train.losses import PoseLossForm, ScaleMode
 from salientvo.train.recipes import MICRO_RECIPE
@@ -86,6 +86,27 @@ def test_frozen_encoders_get_no_gradient_and_are_not_trained(clip, sequence_root
     trained = {id(p) for p in task.parameters()}
     assert not trained & {id(p) for p in model.fnet.parameters()}
     assert {id(p) for p in model.inet.parameters()} <= trained
+
+
+def test_confidence_only_trains_the_confidence_head_alone(clip, sequence_root: Path) -> None:
+    config = replace(MICRO_RECIPE.pose, confidence_only=True)
+    model, out = _loss(clip, config)
+    head = {id(p) for p in model.update.weight.parameters()}
+    assert head and all(
+        p.grad is not None and p.grad.abs().sum() > 0 for p in model.update.weight.parameters()
+    )
+    others = [p for p in model.parameters() if id(p) not in head]
+    assert others and all(p.grad is None for p in others)
+    # the same forward as the full stage's (kernels without autograd may differ in the
+    # last bits)
+    _, plain = _loss(clip, MICRO_RECIPE.pose)
+    assert float(out.total.detach()) == pytest.approx(float(plain.total.detach()), rel=1e-5)
+    sequences = read_training_sequences(sequence_root / "train")
+    task = PoseTask(model, config, sequences, [], DistInfo())
+    assert {id(p) for p in task.parameters()} == head
+    photo = PhotoFlowConfig(stage=MICRO_RECIPE.flow, weight=1.0)
+    with pytest.raises(ValueError, match="photo flow term"):
+        replace(config, photo_flow=photo)
 
 
 def test_updates_before_the_loss_without_gradient_leave_the_loss_alone(clip) -> None:

@@ -160,12 +160,16 @@ class UpdateOperator(nn.Module):
         pair = source * (int(target.max()) + 1 if target.numel() else 1) + target
         net = net + self.agg_pair(net, pair)
         net = self.gru(net)
-        if head_grad_clip is None:
-            return UpdateOutput(hidden=net, delta=self.delta(net), weight=self.weight(net))
         delta = clamp_gradient(self.delta(net), head_grad_clip)
+        return UpdateOutput(hidden=net, delta=delta, weight=self.confidence(net, head_grad_clip))
+
+    def confidence(self, hidden: torch.Tensor, head_grad_clip: float | None = None) -> torch.Tensor:
+        """The Σ head on the new hidden state (E, D) → (E, 2) in (0, 1), its logits'
+        gradient clamped to ±``head_grad_clip`` (None: not clamped)."""
+        if head_grad_clip is None:
+            return self.weight(hidden)
         *logit_layers, squash = self.weight
-        logits = net
+        logits = hidden
         for layer in logit_layers:
             logits = layer(logits)
-        weight = squash(clamp_gradient(logits, head_grad_clip))
-        return UpdateOutput(hidden=net, delta=delta, weight=weight)
+        return squash(clamp_gradient(logits, head_grad_clip))

@@ -313,8 +313,13 @@ class PoseStageConfig:
     #: the updates before ``loss_from_update`` run without gradient (the loss does not see
     #: them: only the hidden state they leave carries over), which saves their backward
     no_grad_before_loss: bool = False
+    #: train the confidence head (Σ) alone: the encoders, the update operator's trunk and
+    #: the δ head stay as the start weights left them and run without gradient
+    confidence_only: bool = False
 
     def __post_init__(self) -> None:
+        if self.confidence_only and self.photo_flow is not None:
+            raise ValueError("the photo flow term trains δ: it has no place in confidence_only")
         if not 2 <= self.init_frames <= self.clip.frames:
             raise ValueError("need 2 <= init_frames <= clip frames")
         check_damping(self.translation_damping, self.rotation_damping)

@@ -256,7 +256,10 @@ class PoseTask:
         self.info = info
 
     def parameters(self) -> list[torch.nn.Parameter]:
-        """Every parameter but those of the frozen encoders."""
+        """Every parameter but those of the frozen encoders (the Σ head's alone where the
+        stage trains the confidence only)."""
+        if self.config.confidence_only:
+            return list(self.model.update.weight.parameters())
         frozen = {
             Encoder.MATCHING: self.model.fnet,
             Encoder.CONTEXT: self.model.inet,

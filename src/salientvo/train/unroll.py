@@ -164,10 +164,13 @@ class ClipPredictor:
         encoded: EncodedFrames,
         centres: torch.Tensor,
         head_grad_clip: float | None = None,
+        confidence_only: bool = False,
     ) -> None:
+        """``confidence_only``: everything but the Σ head runs without gradient."""
         net = model.config
         self.model = model
         self.head_grad_clip = head_grad_clip
+        self.confidence_only = confidence_only
         self.hidden_dim = net.context_dim
         self.patch_radius = net.patch_radius
         fmap, cmap = encoded.matching, encoded.context
@@ -182,7 +185,14 @@ class ClipPredictor:
     def predict(self, request: FlowRequest) -> FlowPrediction:
         if request.frame_ids != tuple(range(len(request.frame_ids))):
             raise ValueError("the clip's graph holds its first frames, in order")
-        return predict_edges(self.model, self.features, request, head_grad_clip=self.head_grad_clip)
+        if not self.confidence_only:
+            return predict_edges(
+                self.model, self.features, request, head_grad_clip=self.head_grad_clip
+            )
+        with torch.no_grad():
+            out = predict_edges(self.model, self.features, request)
+        weight = self.model.update.confidence(out.hidden, self.head_grad_clip)
+        return replace(out, weight=weight)
 
 
 @dataclass(frozen=True)
@@ -278,8 +288,8 @@ def pose_unroll_loss(
     frozen = set(config.frozen_encoders)
     encoded = model.encode(
         images,
-        matching_grad=Encoder.MATCHING not in frozen,
-        context_grad=Encoder.CONTEXT not in frozen,
+        matching_grad=Encoder.MATCHING not in frozen and not config.confidence_only,
+        context_grad=Encoder.CONTEXT not in frozen and not config.confidence_only,
     )
     centres = select_patches(
         encoded.matching,
@@ -290,7 +300,9 @@ def pose_unroll_loss(
         generator,
     ).coords
     M = centres.shape[1]
-    predictor = ClipPredictor(model, encoded, centres, config.head_grad_clip)
+    predictor = ClipPredictor(
+        model, encoded, centres, config.head_grad_clip, config.confidence_only
+    )
     K = net.feature_grid.intrinsics(clip.intrinsics.to(device))  # the network's grid
     image_size = (encoded.matching.shape[2], encoded.matching.shape[3])
     T_true = SE3(clip.T_world_cam.data.to(device))
