@@ -149,19 +149,16 @@ def numpy_residuals(
     return (sqrt_w * r).reshape(-1)
 
 
-def test_weighted_noisy_solution_equals_scipy_least_squares():
+def assert_scipy_agrees(p: SyntheticBAProblem, ours, axes: torch.Tensor | None = None) -> None:
+    """Our solution is scipy's least-squares minimum of the same (oriented) weighted cost."""
     from scipy.optimize import least_squares
 
-    cfg = SyntheticBAConfig(
-        num_frames=6, patches_per_frame=20, target_noise_px=0.5, weight_min=0.1, seed=7
-    )
-    p = make_synthetic_ba_problem(cfg)
-    ours = solve(p, BAConfig(iterations=40, pose_damping=1e-9))
     n_free = int(p.free_poses.sum())
     x0 = np.concatenate([np.zeros(6 * n_free), p.inv_depth_init.numpy()])
     sqrt_w = np.sqrt(p.weights.numpy())
+    rows = None if axes is None else axes.numpy()
     ref = least_squares(
-        lambda x: numpy_residuals(p, x, sqrt_w),
+        lambda x: numpy_residuals(p, x, sqrt_w, rows),
         x0,
         jac="3-point",
         method="trf",
@@ -172,18 +169,28 @@ def test_weighted_noisy_solution_equals_scipy_least_squares():
         max_nfev=200,
     )
     # Same objective: ½ Σ w r² (ours) equals ½ ‖√w r‖² (scipy's cost) at the solutions.
-    ours_cost = 0.5 * float((numpy_residuals(p, _as_tangent(p, ours), sqrt_w) ** 2).sum())
+    ours_cost = 0.5 * float((numpy_residuals(p, _as_tangent(p, ours), sqrt_w, rows) ** 2).sum())
     assert ours_cost == pytest.approx(ref.cost, rel=1e-9)
     d_ref = torch.as_tensor(ref.x[6 * n_free :])
     # Both solvers stop at the same minimum. scipy's 3-point differences have a truncation
     # error ~h² ≈ 1e-11, which bounds the agreement (seen: 4e-11 relative in inverse depth,
-    # 3e-12 m, 4e-11°); the bounds below leave a 25-100× margin. The noise moves the minimum
-    # ~5 mm away from the truth, so a solver that merely found the truth would fail.
+    # 3e-12 m, 4e-11°); the bounds below leave a 25-100× margin.
     obs = p.observed
     torch.testing.assert_close(ours.inv_depth[obs], d_ref[obs], rtol=1e-9, atol=0)
     T_ref = p.T_world_cam_init.retract(_tangent_from_scipy(p, ref.x))
     err = max_pose_error(T_ref, ours.T_world_cam)
     assert err.translation_m < 1e-10 and err.rotation_deg < 1e-9
+
+
+def test_weighted_noisy_solution_equals_scipy_least_squares():
+    cfg = SyntheticBAConfig(
+        num_frames=6, patches_per_frame=20, target_noise_px=0.5, weight_min=0.1, seed=7
+    )
+    p = make_synthetic_ba_problem(cfg)
+    ours = solve(p, BAConfig(iterations=40, pose_damping=1e-9))
+    assert_scipy_agrees(p, ours)
+    # The noise moves the minimum ~5 mm away from the truth, so a solver that merely found
+    # the truth would fail.
     assert max_pose_error(p.T_world_cam_true, ours.T_world_cam).translation_m > 1e-3
 
 
@@ -259,6 +266,20 @@ def test_schur_step_equals_a_dense_solve_of_the_full_normal_equations():
     torch.testing.assert_close(ours.inv_depth, expected_d, atol=1e-9, rtol=0)
 
 
+def gradcheck_problem(weight_min: float) -> SyntheticBAProblem:
+    """A problem small enough for gradcheck: 3 frames of 4 patches, noisy targets."""
+    cfg = SyntheticBAConfig(
+        num_frames=3,
+        patches_per_frame=4,
+        target_noise_px=0.5,
+        weight_min=weight_min,
+        image_size=(240, 320),
+        intrinsics=(160.0, 160.0, 160.0, 120.0),
+        seed=2,
+    )
+    return make_synthetic_ba_problem(cfg)
+
+
 # ------------------------------------------------------------------ oriented weights
 
 
@@ -315,53 +336,20 @@ def test_errors_along_each_edges_zero_weight_axis_leave_the_truth_exact():
 
 
 def test_oriented_weighted_solution_equals_scipy_least_squares():
-    from scipy.optimize import least_squares
-
     cfg = SyntheticBAConfig(
         num_frames=6, patches_per_frame=20, target_noise_px=0.5, weight_min=0.05, seed=8
     )
     p = make_synthetic_ba_problem(cfg)
     axes = random_axes(len(p.edges), 3)
     ours = solve(p, BAConfig(iterations=40, pose_damping=1e-9), axes=axes)
-    n_free = int(p.free_poses.sum())
-    x0 = np.concatenate([np.zeros(6 * n_free), p.inv_depth_init.numpy()])
-    sqrt_w = np.sqrt(p.weights.numpy())
-    ref = least_squares(
-        lambda x: numpy_residuals(p, x, sqrt_w, axes.numpy()),
-        x0,
-        jac="3-point",
-        method="trf",
-        x_scale="jac",
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
-        max_nfev=200,
-    )
-    ours_x = _as_tangent(p, ours)
-    ours_cost = 0.5 * float((numpy_residuals(p, ours_x, sqrt_w, axes.numpy()) ** 2).sum())
-    assert ours_cost == pytest.approx(ref.cost, rel=1e-9)
-    obs = p.observed
-    d_ref = torch.as_tensor(ref.x[6 * n_free :])
-    torch.testing.assert_close(ours.inv_depth[obs], d_ref[obs], rtol=1e-9, atol=0)
-    T_ref = p.T_world_cam_init.retract(_tangent_from_scipy(p, ref.x))
-    err = max_pose_error(T_ref, ours.T_world_cam)
-    assert err.translation_m < 1e-10 and err.rotation_deg < 1e-9
+    assert_scipy_agrees(p, ours, axes)
     # the per-axis solution of the same weights is another minimum
     plain = solve(p, BAConfig(iterations=40, pose_damping=1e-9))
     assert max_pose_error(plain.T_world_cam, ours.T_world_cam).translation_m > 1e-5
 
 
 def test_gradcheck_through_oriented_ba_steps_with_respect_to_targets_weights_and_axes():
-    cfg = SyntheticBAConfig(
-        num_frames=3,
-        patches_per_frame=4,
-        target_noise_px=0.5,
-        weight_min=0.2,
-        image_size=(240, 320),
-        intrinsics=(160.0, 160.0, 160.0, 120.0),
-        seed=2,
-    )
-    p = make_synthetic_ba_problem(cfg)
+    p = gradcheck_problem(weight_min=0.2)
     targets = p.targets.clone().requires_grad_(True)
     weights = p.weights.clone().requires_grad_(True)
     g = torch.Generator().manual_seed(0)
@@ -400,16 +388,7 @@ def test_bad_axes_raise_or_are_masked():
 
 
 def test_gradcheck_through_ba_steps_with_respect_to_targets_and_weights():
-    cfg = SyntheticBAConfig(
-        num_frames=3,
-        patches_per_frame=4,
-        target_noise_px=0.5,
-        weight_min=0.5,
-        image_size=(240, 320),
-        intrinsics=(160.0, 160.0, 160.0, 120.0),
-        seed=2,
-    )
-    p = make_synthetic_ba_problem(cfg)
+    p = gradcheck_problem(weight_min=0.5)
     targets = p.targets.clone().requires_grad_(True)
     weights = p.weights.clone().requires_grad_(True)
 
