@@ -27,7 +27,7 @@ import salientvo.eval.run as run
 from _common import SEQUENCES
 from salientvo.data.datasets import find_sequences
 from salientvo.eval.config import EvalConfig, Method
-from salientvo.eval.klt import KLTConfig, Orientation, structure_orientation
+from salientvo.eval.klt import KLTConfig, Orientation, edge_orientation, structure_orientation
 from salientvo.eval.report import score_and_report
 from salientvo.eval.run import run_benchmark
 from salientvo.vo.factory import OdometrySetup
@@ -68,16 +68,11 @@ class Oriented:
 
     def predict(self, request: FlowRequest) -> FlowPrediction:
         out = self.inner.predict(request)
-        src = request.source_frames().tolist()
-        local = request.local_patches()
-        axes = torch.zeros(len(src), 2, 2)
-        scale = torch.zeros(len(src), 2)
-        for s in set(src):
-            sel = torch.tensor([f == s for f in src])
-            orientation = self.orientation[s]
-            axes[sel] = torch.as_tensor(orientation.axes[local[sel].numpy()]).float()
-            scale[sel] = torch.as_tensor(orientation.scale[local[sel].numpy()]).float()
+        src, local = request.source_frames().numpy(), request.local_patches().numpy()
+        edges = edge_orientation(self.orientation, src, local)
         confidence = out.weight.mean(1, keepdim=True)
+        scale = torch.as_tensor(edges.scale, dtype=confidence.dtype)
+        axes = torch.as_tensor(edges.axes, dtype=confidence.dtype)
         return replace(out, weight=confidence * scale, axes=axes)
 
 

@@ -22,6 +22,23 @@ def shared_sequence(name: str) -> Path:
     return path
 
 
+class FixedCentresPredictor:
+    """A stateless edge predictor's frame side: each frame's patch centres are given
+    (``centres`` (N, M, 2), feature pixels); subclasses answer ``predict``."""
+
+    hidden_dim = 0
+    patch_radius = 1
+
+    def __init__(self, centres: torch.Tensor) -> None:
+        self.centres = centres
+
+    def add_frame(self, frame_id: int, image: torch.Tensor, generator: torch.Generator):
+        return self.centres[frame_id]
+
+    def drop_frame(self, frame_id: int) -> None:
+        pass
+
+
 def central_difference(f, x: torch.Tensor, h: float = 1e-6) -> torch.Tensor:
     """Jacobian d f / d x (out_shape + x.shape[-1:]) by central differences along x's last axis."""
     columns = []

@@ -23,26 +23,15 @@ from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.graph import random_inv_depth
 from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowRequest
+from tests.helpers import FixedCentresPredictor
 
 N, M, INIT = 9, 6, 4
 HEIGHT, WIDTH = 64, 96
 INTRINSICS = torch.tensor([60.0, 58.0, 47.5, 31.5])
 
 
-class SmoothPredictor:
+class SmoothPredictor(FixedCentresPredictor):
     """δ and Σ as smooth functions of where each edge lands (no network, no state)."""
-
-    hidden_dim = 0
-    patch_radius = 1
-
-    def __init__(self, centres: torch.Tensor) -> None:
-        self.centres = centres  # (N, M, 2)
-
-    def add_frame(self, frame_id: int, image: torch.Tensor, generator: torch.Generator):
-        return self.centres[frame_id]
-
-    def drop_frame(self, frame_id: int) -> None:
-        pass
 
     def predict(self, request: FlowRequest) -> FlowPrediction:
         centre = request.coords[:, 1, 1]

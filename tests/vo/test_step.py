@@ -9,6 +9,7 @@ import torch
 from salientvo.vo.config import CPU_PRESET
 from salientvo.vo.odometry import VisualOdometry
 from salientvo.vo.predictor import FlowPrediction, FlowRequest
+from tests.helpers import FixedCentresPredictor
 
 N, M = 12, 6
 HEIGHT, WIDTH = 64, 96
@@ -16,26 +17,17 @@ INTRINSICS = torch.tensor([60.0, 58.0, 47.5, 31.5])
 SWAP = torch.tensor([[0.0, 1.0], [1.0, 0.0]])
 
 
-class Predictor:
+class Predictor(FixedCentresPredictor):
     """Smooth δ and anisotropic Σ of where each edge lands; ``axes`` says how Σ is
     handed over: ``None`` (image axes), ``"swapped"`` (the same Σ on swapped axes: the
     same problem) or ``"rotated"`` (the same Σ on axes turned by 30°: another problem)."""
 
-    hidden_dim = 0
-    patch_radius = 1
-
     def __init__(self, axes: str | None) -> None:
-        self.axes = axes
         generator = torch.Generator().manual_seed(3)
         x = torch.randint(2, WIDTH // 4 - 2, (N, M, 1), generator=generator)
         y = torch.randint(2, HEIGHT // 4 - 2, (N, M, 1), generator=generator)
-        self.centres = torch.cat([x, y], dim=-1).float()
-
-    def add_frame(self, frame_id: int, image: torch.Tensor, generator: torch.Generator):
-        return self.centres[frame_id]
-
-    def drop_frame(self, frame_id: int) -> None:
-        pass
+        super().__init__(torch.cat([x, y], dim=-1).float())
+        self.axes = axes
 
     def predict(self, request: FlowRequest) -> FlowPrediction:
         centre = request.coords[:, 1, 1]

@@ -102,6 +102,20 @@ def structure_orientation(
     return Orientation(axes, scale)
 
 
+def edge_orientation(
+    frames: dict[int, Orientation], source: np.ndarray, local: np.ndarray
+) -> Orientation:
+    """Each edge's orientation (E,): that of its patch (``local``, the index in its frame)
+    in its source frame (``source``, ids into ``frames``)."""
+    axes = np.zeros((len(source), 2, 2))
+    scale = np.zeros((len(source), 2))
+    for s in np.unique(source):
+        sel = np.flatnonzero(source == s)
+        axes[sel] = frames[int(s)].axes[local[sel]]
+        scale[sel] = frames[int(s)].scale[local[sel]]
+    return Orientation(axes, scale)
+
+
 @dataclass(frozen=True)
 class Track:
     uv: np.ndarray  # (M, 2) image pixels in the target frame
@@ -248,12 +262,8 @@ class KLTPredictor:
         weight = np.repeat(confidence[:, None], 2, axis=1)
         axes = None
         if self.config.oriented:
-            axes = np.zeros((len(src), 2, 2))
-            for s in np.unique(src):
-                sel = np.flatnonzero(src == s)
-                orientation = self.orientation[s]
-                axes[sel] = orientation.axes[local[sel]]
-                weight[sel] *= orientation.scale[local[sel]]
+            edges = edge_orientation(self.orientation, src, local)
+            axes, weight = edges.axes, weight * edges.scale
         return FlowPrediction(
             delta=torch.as_tensor(delta, dtype=torch.float32),
             weight=torch.as_tensor(weight, dtype=torch.float32),
