@@ -353,6 +353,23 @@ def _long_flow_confidence() -> Recipe:
 
 LONG_FLOW_CONFIDENCE_RECIPE = _long_flow_confidence()
 
+#: feature pixels of `long-flow-confidence-oriented`'s structure tensor (5: 20 image pixels,
+#: about the 21-pixel window the classical front end orients its Σ with)
+ORIENTATION_FOOTPRINT = 5
+
+
+def _long_flow_confidence_oriented() -> Recipe:
+    """`long-flow-confidence` with Σ on the axes of the image's structure tensor: the
+    confidence head learns a weight across and one along each patch's strongest gradient
+    (docs/experiments/classical-front-end.md: oriented, the classical front end's failed
+    hospital trials disappear)."""
+    r = LONG_FLOW_CONFIDENCE_RECIPE
+    network = replace(r.network, orientation_footprint=ORIENTATION_FOOTPRINT)
+    return replace(r, name="long-flow-confidence-oriented", network=network)
+
+
+LONG_FLOW_CONFIDENCE_ORIENTED_RECIPE = _long_flow_confidence_oriented()
+
 
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
@@ -374,5 +391,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         MID_FLOW_PHOTO_RECIPE,
         MID_FLOW_PHOTO_LIGHT_RECIPE,
         LONG_FLOW_CONFIDENCE_RECIPE,
+        LONG_FLOW_CONFIDENCE_ORIENTED_RECIPE,
     )
 }

@@ -43,6 +43,17 @@ def test_dpvo_settings_round_trip():
     assert back != PAPER_NETWORK
 
 
+def test_an_oriented_confidence_round_trips_and_needs_a_footprint():
+    oriented = NetworkConfig(
+        feature_dim=16, context_dim=32, encoder_width=8, orientation_footprint=5
+    )
+    assert json.loads(oriented.to_json())["orientation_footprint"] == 5
+    assert NetworkConfig.from_json(oriented.to_json()) == oriented and oriented.oriented
+    assert not SMALL.oriented
+    with pytest.raises(ValueError, match="orientation_footprint must be >= 0"):
+        NetworkConfig(orientation_footprint=-1)
+
+
 def test_the_shipped_model_has_todays_conventions():
     from salientvo.models import shipped_weights
 

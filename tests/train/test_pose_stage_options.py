@@ -62,8 +62,8 @@ def clip(sequence_root: Path):
     return load_clip(sequence, frames, config.clip, config.augment, rng)
 
 
-def _loss(clip, config, seed: int = 0):
-    model = random_network(MICRO_RECIPE.network, seed=1)
+def _loss(clip, config, seed: int = 0, network=MICRO_RECIPE.network):
+    model = random_network(network, seed=1)
     generator = torch.Generator().manual_seed(seed)
     out = pose_unroll_loss(model, clip, config, ScaleMode.UMEYAMA, generator)
     out.total.backward()
@@ -107,6 +107,18 @@ def test_confidence_only_trains_the_confidence_head_alone(clip, sequence_root: P
     photo = PhotoFlowConfig(stage=MICRO_RECIPE.flow, weight=1.0)
     with pytest.raises(ValueError, match="photo flow term"):
         replace(config, photo_flow=photo)
+
+
+def test_an_oriented_confidence_reaches_the_bundle_adjustment(clip) -> None:
+    oriented = replace(MICRO_RECIPE.network, orientation_footprint=3)
+    config = replace(MICRO_RECIPE.pose, confidence_only=True)
+    model, out = _loss(clip, config, network=oriented)
+    _, plain = _loss(clip, config)  # the same weights (the seed), Σ on x and y
+    # the same Σ on other axes: other poses, another loss, and the head still learns
+    assert torch.isfinite(out.total) and float(out.total) != float(plain.total)
+    assert all(
+        p.grad is not None and p.grad.abs().sum() > 0 for p in model.update.weight.parameters()
+    )
 
 
 def test_updates_before_the_loss_without_gradient_leave_the_loss_alone(clip) -> None:

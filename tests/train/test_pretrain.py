@@ -108,3 +108,29 @@ def test_landed_target_trains_the_confidence_and_leaves_delta_to_the_nll():
         replace(SMALL_RECIPE.flow, confidence_target="mse")
     with pytest.raises(ValueError, match="landed_px"):
         replace(SMALL_RECIPE.flow, landed_px=0.0)
+
+
+def test_an_oriented_confidence_takes_the_nll_on_its_axes():
+    import numpy as np
+
+    from salientvo.data.homography import HomographyConfig, make_sample
+    from salientvo.nn.network import random_network
+    from salientvo.train.pretrain import pretrain_loss
+    from salientvo.train.recipes import MICRO_RECIPE
+
+    rng = np.random.default_rng(0)
+    photo = (rng.random((160, 200, 3)) * 255).astype(np.uint8)
+    sample = make_sample(photo, HomographyConfig(frames=2, height=64, width=96), rng)
+    config = replace(MICRO_RECIPE.flow, iterations=2)
+
+    def loss(footprint: int):
+        network = replace(MICRO_RECIPE.network, orientation_footprint=footprint)
+        model = random_network(network, seed=0)
+        return pretrain_loss(model, sample, config, torch.Generator().manual_seed(0))
+
+    plain, oriented = loss(0), loss(3)
+    # the same patches, features and flow (the measured error), another NLL
+    assert float(oriented.feature_salient) == float(plain.feature_salient)
+    assert oriented.final_flow_error == plain.final_flow_error
+    assert float(oriented.flow) != float(plain.flow)
+    assert torch.isfinite(oriented.total)

@@ -526,3 +526,19 @@ def test_a_sequence_with_too_few_posed_frames_is_an_error_naming_it(
     with pytest.raises(DatasetFormatError, match=r"sparse: 5 of its 24 frames have a pose"):
         run_pose_stage(_short(steps=2), "pose", tmp_path / "7s", tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_start_may_differ_from_the_recipe_in_its_confidence_axes_alone(tmp_path: Path) -> None:
+    from salientvo.nn.network import save_weights
+    from salientvo.train.stages import _initial_model
+
+    weights = tmp_path / "plain.safetensors"
+    save_weights(random_network(MICRO_RECIPE.network, seed=3), weights)
+    oriented = replace(MICRO_RECIPE, network=replace(MICRO_RECIPE.network, orientation_footprint=3))
+    model = _initial_model(oriented, weights, seed=0, training_size=(96, 64))
+    assert model.config == oriented.network
+    start = load_weights(weights).state_dict()
+    assert all(torch.equal(v, start[k]) for k, v in model.state_dict().items())
+    wider = replace(MICRO_RECIPE, network=replace(MICRO_RECIPE.network, corr_radius=2))
+    with pytest.raises(TrainingError, match="its architecture"):
+        _initial_model(wider, weights, seed=0, training_size=(96, 64))

@@ -165,6 +165,37 @@ def test_lost_frames_are_reported_and_tracking_restarts(tmp_path):
     assert before.translation.rmse < ATE_FRACTION * seq.ground_truth.subset(settled).path_length()
 
 
+def test_an_evaluation_run_records_its_lost_frames_and_restarts(tmp_path, monkeypatch):
+    import json
+
+    from salientvo.eval import run as eval_run
+    from salientvo.eval.config import EvalConfig
+    from salientvo.vo.factory import OdometrySetup
+
+    seq = render(tmp_path, SceneFamily.ROOM, MotionKind.WALK)
+    dark = range(40, 50)
+    tracked: list[TrackingStatus] = []
+
+    class Recording(VisualOdometry):
+        def track(self, *args, **kwargs):
+            result = super().track(*args, **kwargs)
+            tracked.append(result.status)
+            return result
+
+    def blackout(config, trial, writer):
+        vo = Recording(BlackoutOracle(seq, CPU_PRESET.patches_per_frame, dark), CPU_PRESET)
+        return OdometrySetup(vo, "blackout oracle", random_weights=False)
+
+    monkeypatch.setattr(eval_run, "_odometry", blackout)
+    record = eval_run.run_sequence(seq, EvalConfig(), 0, tmp_path / "out")
+    assert record.status == "ok" and record.frames == len(seq) == len(tracked)
+    lost = tracked.count(TrackingStatus.LOST)
+    assert lost >= CPU_PRESET.lost_frames_to_reset and record.lost_frames == lost
+    assert record.restarts == tracked.count(TrackingStatus.REINITIALISED) >= 1
+    stored = json.loads((tmp_path / "out" / "trial_0.json").read_text())
+    assert stored["lost_frames"] == lost and stored["restarts"] == record.restarts
+
+
 def test_patch_confidence_reports_the_last_updates_weights(tmp_path):
     config = SynthConfig(frames=16, seed=3, width=160, height=120, supersample=1)
     render_sequence(config, tmp_path / "seq")

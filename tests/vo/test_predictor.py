@@ -1,5 +1,7 @@
 """The network predictor's precision option (bfloat16 runs on any CPU; float16 needs CUDA)."""
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -10,6 +12,7 @@ from salientvo.nn.config import CPU_NETWORK
 from salientvo.nn.network import load_weights, random_network
 from salientvo.nn.precision import Precision
 from salientvo.nn.salient import image_edges
+from salientvo.nn.structure import patch_axes as structure_patch_axes
 from salientvo.vo.predictor import FlowRequest, NetworkPredictor
 
 M = 24
@@ -53,6 +56,32 @@ def test_bfloat16_predictions_are_float32_and_close_to_the_float32_ones(tmp_path
     salient16, _ = _predict(network, images, Precision.BFLOAT16, salient=True)
     same = (salient32[:, None] == salient16[None]).all(-1).any(1)
     assert float(same.float().mean()) > 0.8
+
+
+def test_an_oriented_network_gives_each_edge_its_source_patch_axes(tmp_path):
+    render_sequence(SynthConfig(frames=3, seed=1, width=320, height=240), tmp_path / "seq")
+    seq = read_tartanair(tmp_path / "seq")
+    images = [torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous() for i in (0, 2)]
+    shipped = load_weights(shipped_weights(CPU_NETWORK))
+    _, plain = _predict(shipped, images, Precision.FLOAT32, salient=True)
+    assert plain.axes is None  # the paper's Σ: on x and y
+    oriented = load_weights(shipped_weights(CPU_NETWORK))
+    oriented.config = replace(CPU_NETWORK, orientation_footprint=5)
+    centres, out = _predict(oriented, images, Precision.FLOAT32, salient=True)
+    # the same weights: the same δ and Σ, now with axes
+    assert torch.equal(out.delta, plain.delta) and torch.equal(out.weight, plain.weight)
+    assert out.axes is not None and out.axes.shape == (2 * M, 2, 2)
+    identity = torch.eye(2).expand(2 * M, 2, 2)
+    assert torch.allclose(out.axes @ out.axes.transpose(1, 2), identity, atol=1e-6)
+    # edge e's axes are those of its source patch in its source image
+    expected = torch.cat(
+        [
+            structure_patch_axes(im[None], centres[i * M : (i + 1) * M][None], 4, 5)[0]
+            for i, im in enumerate(images)
+        ]
+    )
+    assert torch.equal(out.axes, expected)
+    assert not torch.allclose(out.axes, identity)  # real images have oriented structure
 
 
 def test_float16_on_a_cpu_is_refused():

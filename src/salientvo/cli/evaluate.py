@@ -220,7 +220,10 @@ def _report(name: str, trial: int, record: RunRecord | None) -> None:
         print(f"{name} trial {trial}: already done")
     else:
         rate = record.frames / max(record.seconds, 1e-9)
-        print(f"{name} trial {trial}: {record.status}, {record.frames} frames ({rate:.1f}/s)")
+        lost = ""
+        if record.lost_frames:
+            lost = f", {record.lost_frames} lost, {record.restarts} restarts"
+        print(f"{name} trial {trial}: {record.status}, {record.frames} frames ({rate:.1f}/s){lost}")
 
 
 def main(args: argparse.Namespace) -> int:

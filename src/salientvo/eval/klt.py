@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from salientvo.nn.grid import feature_size, feature_to_image, image_to_feature
+from salientvo.nn.structure import StructureTensor, principal_axes
 from salientvo.vo.predictor import FlowPrediction, FlowRequest
 
 #: pyramid levels of the refinement against the source image (the chain is already near)
@@ -76,8 +77,7 @@ def structure_orientation(
 ) -> Orientation:
     """The structure tensor of ``gray`` (Sobel gradients, summed over a ``window_px``
     square) at each of ``centres_px`` (M, 2) (image pixels, rounded and kept inside the
-    image), decomposed in closed form: the strongest direction at angle
-    ½·atan2(2 Ixy, Ixx − Iyy), eigenvalues ½(Ixx + Iyy ± √((Ixx − Iyy)² + 4 Ixy²))."""
+    image), decomposed in closed form (:func:`salientvo.nn.structure.principal_axes`)."""
     image = gray.astype(np.float32)
     gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=sobel_px)
     gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=sobel_px)
@@ -90,12 +90,12 @@ def structure_orientation(
         box = cv2.boxFilter(product, -1, window, normalize=False, borderType=cv2.BORDER_REFLECT)
         return box[rows, cols].astype(np.float64)
 
-    xx, yy, xy = summed(gx * gx), summed(gy * gy), summed(gx * gy)
-    theta = 0.5 * np.arctan2(2 * xy, xx - yy)
-    c, s = np.cos(theta), np.sin(theta)
-    axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)
-    root = np.sqrt((xx - yy) ** 2 + 4 * xy**2)
-    lmax, lmin = 0.5 * (xx + yy + root), 0.5 * (xx + yy - root)
+    tensor = StructureTensor(
+        *(torch.from_numpy(summed(product)) for product in (gx * gx, gx * gy, gy * gy))
+    )
+    principal = principal_axes(tensor)
+    axes = principal.axes.numpy()
+    lmax, lmin = principal.eigenvalues.numpy().T
     flat = lmax <= 0  # no gradient in the window: no information either way
     ratio = np.clip(lmin / np.where(flat, 1.0, lmax), 0.0, 1.0)
     scale = np.where(flat[:, None], 0.0, np.stack([np.ones_like(ratio), ratio], axis=1))

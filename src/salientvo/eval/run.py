@@ -41,7 +41,7 @@ from salientvo.eval.klt import KLTPredictor
 from salientvo.geometry.lie import SE3
 from salientvo.geometry.trajectory import Trajectory, TUMWriter, atomic_write_text
 from salientvo.vo.factory import PRESET_NETWORKS, OdometrySetup, build_odometry
-from salientvo.vo.odometry import VisualOdometry
+from salientvo.vo.odometry import TrackingStatus, VisualOdometry
 
 #: seconds between progress bar refreshes
 PROGRESS_INTERVAL_S = 1.0
@@ -52,6 +52,22 @@ class RunRecord:
     frames: int
     seconds: float
     status: str  # "ok" or "crashed: …"
+    #: frames the odometry marked lost (too little confident flow into them)
+    lost_frames: int = 0
+    #: times the graph was started again after lost frames
+    restarts: int = 0
+
+
+@dataclass
+class _TrackCount:
+    frames: int = 0
+    lost_frames: int = 0
+    restarts: int = 0
+
+    def add(self, status: TrackingStatus) -> None:
+        self.frames += 1
+        self.lost_frames += status is TrackingStatus.LOST
+        self.restarts += status is TrackingStatus.REINITIALISED
 
 
 def _frame_indices(seq: ImageSequence, stride: int) -> range:
@@ -79,13 +95,14 @@ def _odometry(config: EvalConfig, trial: int, writer: TUMWriter) -> OdometrySetu
     )
 
 
-def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter) -> int:
-    """Run the odometry over every ``stride``-th frame; the number of frames tracked."""
+def _track(
+    seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter, count: _TrackCount
+) -> None:
+    """Run the odometry over every ``stride``-th frame, counting into ``count``."""
     setup = _odometry(config, trial, writer)
     prepare = FramePreparer(seq.calibration)
     transform: ResizeCrop | None = None
     K: torch.Tensor | None = None
-    frames = 0
     indices = list(_frame_indices(seq, config.stride))
     with tqdm(indices, unit="frame", desc=seq.name, mininterval=PROGRESS_INTERVAL_S) as bar:
         for index in bar:
@@ -97,9 +114,8 @@ def _track(seq: ImageSequence, config: EvalConfig, trial: int, writer: TUMWriter
             image = torch.from_numpy(transform(undistorted)).permute(2, 0, 1).contiguous()
             result = setup.odometry.track(image, float(seq.timestamps[index]), K)
             bar.set_postfix_str(result.status.value)
-            frames += 1
+            count.add(result.status)
     writer.finish(setup.odometry.finish())
-    return frames
 
 
 def _constant_pose(seq: ImageSequence, config: EvalConfig, writer: TUMWriter) -> int:
@@ -114,18 +130,24 @@ def run_sequence(seq: ImageSequence, config: EvalConfig, trial: int, folder: Pat
     paths = trial_paths(folder, trial)
     writer = TUMWriter(paths.trajectory)
     tic = time.perf_counter()
-    frames = 0
+    count = _TrackCount()
     try:
         if config.method is Method.CONSTANT_POSE:
-            frames = _constant_pose(seq, config, writer)
+            count.frames = _constant_pose(seq, config, writer)
         else:
-            frames = _track(seq, config, trial, writer)
+            _track(seq, config, trial, writer, count)
         status = "ok"
     except Exception as exc:  # a crashing run is a result (×), not the end of the evaluation
         writer.close()
         status = f"crashed: {type(exc).__name__}: {exc}"
         traceback.print_exc()
-    record = RunRecord(frames=frames, seconds=time.perf_counter() - tic, status=status)
+    record = RunRecord(
+        frames=count.frames,
+        seconds=time.perf_counter() - tic,
+        status=status,
+        lost_frames=count.lost_frames,
+        restarts=count.restarts,
+    )
     atomic_write_text(paths.record, json.dumps(asdict(record), indent=2) + "\n")
     return record
 

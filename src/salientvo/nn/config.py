@@ -22,7 +22,12 @@ class CorrLevelCoords(StrEnum):
 #: the fields added after the first weights files were written: a file without one has
 #: the default (the behaviour before the field existed), and the weights metadata holds
 #: them only where they differ from it, so that files written without them stay the same
-OPTIONAL_SINCE_FIRST_RELEASE = ("input_range", "grid_offset", "corr_level_coords")
+OPTIONAL_SINCE_FIRST_RELEASE = (
+    "input_range",
+    "grid_offset",
+    "corr_level_coords",
+    "orientation_footprint",
+)
 
 #: the input range of salientvo's own networks (pixel values 0 … 255 → -1 … 1)
 SALIENTVO_INPUT_RANGE = (-1.0, 1.0)
@@ -51,11 +56,18 @@ class NetworkConfig:
     grid_offset: float = IMAGE_TO_FEATURE_OFFSET
     #: the lookup of the pooled correlation levels (see :class:`CorrLevelCoords`)
     corr_level_coords: CorrLevelCoords = CorrLevelCoords.CENTRED
+    #: the axes the confidence Σ (two weights per edge) applies along: 0, the image's x and
+    #: y (the paper's); k ≥ 1, the principal axes of the image's structure tensor over the
+    #: k×k feature pixels around the patch centre in its source frame, the strongest
+    #: gradient's direction first (salientvo.nn.structure; the bundle adjustment's ``axes``)
+    orientation_footprint: int = 0
 
     def __post_init__(self) -> None:
         for name in ("feature_dim", "context_dim", "encoder_width"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be positive")
+        if self.orientation_footprint < 0:
+            raise ValueError("orientation_footprint must be >= 0 (0: Σ on the image's x and y)")
         if self.patch_radius < 0 or self.corr_radius < 0 or not self.corr_levels:
             raise ValueError("patch_radius and corr_radius must be >= 0 and corr_levels non-empty")
         # The choices also come as plain values (the JSON of a weights file).
@@ -79,6 +91,11 @@ class NetworkConfig:
         """Length of one edge's correlation vector."""
         window = (2 * self.corr_radius + 1) ** 2
         return len(self.corr_levels) * self.patch_size**2 * window
+
+    @property
+    def oriented(self) -> bool:
+        """Whether the confidence applies along the image's structure-tensor axes."""
+        return self.orientation_footprint > 0
 
     @property
     def feature_grid(self) -> FeatureGrid:

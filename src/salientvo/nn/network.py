@@ -19,7 +19,8 @@ from torch import nn
 
 from salientvo.nn.config import NetworkConfig
 from salientvo.nn.encoder import context_encoder, matching_encoder, normalise_images
-from salientvo.nn.grid import check_image_size
+from salientvo.nn.grid import FEATURE_STRIDE, check_image_size
+from salientvo.nn.structure import patch_axes
 from salientvo.nn.update import UpdateOperator
 
 METADATA_KEY = "salientvo.network"
@@ -63,6 +64,14 @@ class SalientVONet(nn.Module):
         with torch.set_grad_enabled(context_grad and torch.is_grad_enabled()):
             context = self.inet(x)
         return EncodedFrames(matching=matching, context=context)
+
+    def patch_axes(self, images: torch.Tensor, centres: torch.Tensor) -> torch.Tensor | None:
+        """(N, M, 2, 2) the axes each patch's confidence applies along, from the images
+        (N, 3, H, W) and the patch centres (N, M, 2) (feature pixels); None for a network
+        whose confidence is on the image's x and y (``NetworkConfig.orientation_footprint``)."""
+        if not self.config.oriented:
+            return None
+        return patch_axes(images, centres, FEATURE_STRIDE, self.config.orientation_footprint)
 
 
 def random_network(config: NetworkConfig, seed: int = 0) -> SalientVONet:

@@ -37,6 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from salientvo.nn.pool import avg_pool2d
+from salientvo.nn.structure import principal_axes, structure_map
 
 #: ε of the channel ratio β
 BETA_EPS = 1e-6
@@ -171,16 +172,7 @@ def image_edges(image: torch.Tensor, stride: int, footprint: int, ratio: float) 
     encoder's stride does."""
     if ratio < 1.0:
         raise ValueError("the edge ratio must be at least 1")
-    grey = image.float().mean(dim=1, keepdim=True) / 255.0
-    padded = F.pad(grey, (1, 1, 1, 1), mode="replicate")
-    gx = (padded[..., 1:-1, 2:] - padded[..., 1:-1, :-2]) / 2
-    gy = (padded[..., 2:, 1:-1] - padded[..., :-2, 1:-1]) / 2
-    products = torch.cat([gx * gx, gx * gy, gy * gy], dim=1)
-    cells = avg_pool2d(products, stride, stride=stride)
-    a, b, c = avg_pool2d(cells, footprint, stride=1, padding=footprint // 2).unbind(dim=1)
-    half_trace = (a + c) / 2
-    root = torch.sqrt(((a - c) / 2) ** 2 + b * b)
-    large, small = half_trace + root, half_trace - root
+    large, small = principal_axes(structure_map(image, stride, footprint)).eigenvalues.unbind(-1)
     return (large > ratio * small) & (large > 0)
 
 

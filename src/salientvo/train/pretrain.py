@@ -18,6 +18,7 @@ salient + random patches on its own matching-feature map (the paper's patch set,
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -109,7 +110,10 @@ def _flow_loss(
     centres: torch.Tensor,
     config: HomographyStageConfig,
     generator: torch.Generator,
+    axes: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, float]:
+    """Eq. 8 over every ordered frame pair; ``axes`` (N, M, 2, 2): those the confidence
+    applies along (the NLL's residuals are taken on them), None: the image's x and y."""
     net = model.config
     N, M = centres.shape[:2]
     device = fmap.device
@@ -139,6 +143,7 @@ def _flow_loss(
     coords = (true_coords + shift.to(device)[:, None, :]).reshape(E, P, P, 2)
     hidden = torch.zeros(E, net.context_dim, device=device)
     centre_index = (P * P) // 2
+    on_axes = _on_axes(None if axes is None else axes.reshape(N * M, 2, 2)[patch])
     losses = []
     error = torch.zeros(())
     for _ in range(config.iterations):
@@ -147,11 +152,22 @@ def _flow_loss(
         out = model.update(hidden, context[patch], corr, source, target, patch)
         hidden = out.hidden
         current = coords.reshape(E, P * P, 2)[:, centre_index]
-        losses.append(_flow_term(true_centre - current, out.delta, out.weight, visible, config))
+        losses.append(
+            _flow_term(
+                on_axes(true_centre - current), on_axes(out.delta), out.weight, visible, config
+            )
+        )
         coords = coords + out.delta[:, None, None, :]
         error = (true_centre - (current + out.delta)).detach().norm(dim=-1)
     near = shift.abs().amax(1).to(device) <= config.max_displacement  # the error within reach
     return torch.stack(losses).mean(), float(masked_mean(error, visible & near))
+
+
+def _on_axes(axes: torch.Tensor | None) -> Callable[[torch.Tensor], torch.Tensor]:
+    """Each edge's vector (E, 2) in the coordinates of its axes (E, 2, 2) (their rows)."""
+    if axes is None:
+        return lambda v: v
+    return lambda v: (axes @ v[..., None])[..., 0]
 
 
 def _flow_term(
@@ -240,7 +256,8 @@ def pretrain_loss(
     error = float("nan")
     if flow_stage:
         cmap = model.inet(normalise_images(images))
-        flow, error = _flow_loss(model, sample, fmap, cmap, centres, config, generator)
+        axes = model.patch_axes(images, centres)
+        flow, error = _flow_loss(model, sample, fmap, cmap, centres, config, generator, axes)
         total = total + config.weight_flow * flow
     return PretrainLoss(total, l_fk.detach(), l_fr.detach(), flow.detach(), error)
 

@@ -15,7 +15,7 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -348,16 +348,22 @@ def _initial_model(
     training_size: tuple[int, int],
 ) -> SalientVONet:
     """The stage's start (random or ``init``), marked with the stage's frame size
-    (``training_size``, width and height), which its weights files record."""
+    (``training_size``, width and height), which its weights files record. Weights of
+    the recipe's architecture but for the axes of their confidence (``NetworkConfig.
+    orientation_footprint``) start it with the recipe's axes."""
     if init is None:
         model = random_network(recipe.network, seed=seed)
     else:
         model = load_weights(init)
-        if model.config != recipe.network:
+        footprint = recipe.network.orientation_footprint
+        if replace(model.config, orientation_footprint=footprint) != recipe.network:
             raise TrainingError(
                 f"{init}: its architecture ({model.config}) is not the '{recipe.name}' "
                 f"recipe's ({recipe.network})"
             )
+        # the same weights with Σ on the recipe's axes (which the stage's training and the
+        # run's config.json then hold)
+        model.config = recipe.network
     model.training_size = training_size
     return model
 

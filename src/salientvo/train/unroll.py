@@ -165,8 +165,10 @@ class ClipPredictor:
         centres: torch.Tensor,
         head_grad_clip: float | None = None,
         confidence_only: bool = False,
+        axes: torch.Tensor | None = None,
     ) -> None:
-        """``confidence_only``: everything but the Σ head runs without gradient."""
+        """``confidence_only``: everything but the Σ head runs without gradient; ``axes``
+        (N, M, 2, 2): those of each patch's confidence (``SalientVONet.patch_axes``)."""
         net = model.config
         self.model = model
         self.head_grad_clip = head_grad_clip
@@ -180,7 +182,12 @@ class ClipPredictor:
         patches = patch_features(fmap, frame_of_patch, flat, net.patch_radius)
         context = patch_features(cmap, frame_of_patch, flat, 0)[:, :, 0, 0]
         pyramid = feature_pyramid(fmap, net.corr_levels)
-        self.features = EdgeFeatures(pyramid=pyramid, patches=patches, context=context)
+        self.features = EdgeFeatures(
+            pyramid=pyramid,
+            patches=patches,
+            context=context,
+            axes=None if axes is None else axes.reshape(N * M, 2, 2),
+        )
 
     def predict(self, request: FlowRequest) -> FlowPrediction:
         if request.frame_ids != tuple(range(len(request.frame_ids))):
@@ -301,7 +308,12 @@ def pose_unroll_loss(
     ).coords
     M = centres.shape[1]
     predictor = ClipPredictor(
-        model, encoded, centres, config.head_grad_clip, config.confidence_only
+        model,
+        encoded,
+        centres,
+        config.head_grad_clip,
+        config.confidence_only,
+        axes=model.patch_axes(images, centres),
     )
     K = net.feature_grid.intrinsics(clip.intrinsics.to(device))  # the network's grid
     image_size = (encoded.matching.shape[2], encoded.matching.shape[3])

@@ -107,6 +107,8 @@ class EdgeFeatures:
     pyramid: list[torch.Tensor]  # per level (n, H_l, W_l, C) channels-last
     patches: torch.Tensor  # (n·M, C, P, P)
     context: torch.Tensor  # (n·M, D)
+    #: (n·M, 2, 2) the axes of each patch's confidence (None: the image's x and y)
+    axes: torch.Tensor | None = None
 
 
 #: bits of an edge key (:func:`edge_keys`) for the target frame's id and the patch's index
@@ -177,7 +179,8 @@ def predict_edges(
     if stage_seconds is not None:
         stage_seconds["correlation"] += toc - tic
         stage_seconds["update operator"] += time.perf_counter() - toc
-    return FlowPrediction(delta=out.delta, weight=out.weight, hidden=out.hidden)
+    axes = None if features.axes is None else features.axes[request.patch]
+    return FlowPrediction(delta=out.delta, weight=out.weight, hidden=out.hidden, axes=axes)
 
 
 @dataclass
@@ -185,6 +188,7 @@ class _FrameFeatures:
     pyramid: list[torch.Tensor]  # per level (H_l, W_l, C) channels-last
     patches: torch.Tensor  # (M, C, P, P)
     context: torch.Tensor  # (M, D)
+    axes: torch.Tensor | None  # (M, 2, 2) of the confidence (None: the image's x and y)
 
 
 class NetworkPredictor:
@@ -252,7 +256,10 @@ class NetworkPredictor:
         pf = patch_features(fmap, frame, centres, self.patch_radius)
         ctx = patch_features(cmap, frame, centres, 0)[:, :, 0, 0]
         pyramid = [level[0] for level in feature_pyramid(fmap, self.config.corr_levels)]
-        self.frames[frame_id] = _FrameFeatures(pyramid=pyramid, patches=pf, context=ctx)
+        axes = self.network.patch_axes(pixels, centres[None])
+        self.frames[frame_id] = _FrameFeatures(
+            pyramid=pyramid, patches=pf, context=ctx, axes=None if axes is None else axes[0]
+        )
         if frame_id <= self._last_frame_id and self.region_cache is not None:
             # An id seen before names new features now (a predictor serving a second
             # sequence): its cached regions are stale. A dropped frame's entries need no
@@ -285,6 +292,7 @@ class NetworkPredictor:
             ],
             patches=torch.cat([f.patches for f in frames]),
             context=torch.cat([f.context for f in frames]),
+            axes=torch.cat([f.axes for f in frames]) if self.config.oriented else None,
         )
         with network_precision(self.precision, device):
             out = predict_edges(
@@ -298,4 +306,5 @@ class NetworkPredictor:
             delta=out.delta.float().cpu(),
             weight=out.weight.float().cpu(),
             hidden=out.hidden.float().cpu(),
+            axes=None if out.axes is None else out.axes.float().cpu(),
         )
