@@ -17,8 +17,12 @@ translation, so edges whose frames moved less than ``MIN_BASELINE`` of the seque
 median step are left out.
 
 Printed per weights and sequence family: the median distance before and after, the share
-of edges landing within 0.5 feature pixels of their line, and the confidence-weighted
-mean distance after (what the BA sees).
+of edges landing within 0.5 feature pixels of their line, the confidence-weighted mean
+distance after (the mean of each edge's two weights), and the same mean weighted by each
+edge's information across its line (what the BA sees of the error measured: the weights on
+their axes, x and y or an oriented confidence's, projected on the line's normal); then the
+median before and after of the edges into the newest frame alone (where the odometry's
+start is the motion model's guess: how much of its error δ takes out).
 """
 
 from __future__ import annotations
@@ -67,7 +71,8 @@ class EpipolarAudit:
         self.min_baseline = MIN_BASELINE * float(steps.median())
         #: (frames, M, 2) each frame's patch centres (feature pixels), filled as they come
         self.centres: torch.Tensor | None = None
-        self.rows: list[np.ndarray] = []  # (E, 3): before, after, confidence
+        #: (E, 5): before, after, confidence, information across the line, into the newest
+        self.rows: list[np.ndarray] = []
 
     def add_frame(self, frame_id: int, image: torch.Tensor, generator: torch.Generator):
         centres = self.inner.add_frame(frame_id, image, generator)
@@ -96,8 +101,22 @@ class EpipolarAudit:
             before = sampson_distance(F, x_i, now)
             after = sampson_distance(F, x_i, now + out.delta.double())
             weight = out.weight.double().mean(1)
-            self.rows.append(torch.stack([before, after, weight], 1)[keep].numpy())
+            across = _across_line_weight(F, x_i, out)
+            newest = (tgt == ids.max()).double()
+            rows = torch.stack([before, after, weight, across, newest], 1)
+            self.rows.append(rows[keep].numpy())
         return out
+
+
+def _across_line_weight(F: torch.Tensor, x_i: torch.Tensor, out: FlowPrediction) -> torch.Tensor:
+    """(E,) each edge's confidence along the normal of its epipolar line in the target
+    frame (the line F·x_i): Σ_k w_k (a_k · n)² over its weights' axes a_k."""
+    ones = torch.ones_like(x_i[:, :1])
+    line = (F @ torch.cat([x_i, ones], 1)[:, :, None])[:, :2, 0]
+    normal = line / line.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    axes = torch.eye(2).expand(len(normal), 2, 2) if out.axes is None else out.axes
+    on_axes = (axes.double() @ normal[:, :, None])[:, :, 0]
+    return (out.weight.double() * on_axes**2).sum(1)
 
 
 def _odometry(weights: str | None, config: EvalConfig) -> OdometrySetup:
@@ -128,15 +147,19 @@ def audit(weights: str | None, seq: ImageSequence, config: EvalConfig) -> np.nda
         frame = prepare(seq.image(i), str(seq.image_paths[i]))
         image = torch.from_numpy(transform(frame)).permute(2, 0, 1).contiguous()
         vo.track(image, float(seq.timestamps[i]), K)
-    return np.concatenate(recorder.rows) if recorder.rows else np.zeros((0, 3))
+    return np.concatenate(recorder.rows) if recorder.rows else np.zeros((0, 5))
 
 
 def summary(rows: np.ndarray) -> str:
-    before, after, weight = rows.T
+    before, after, weight, across, newest = rows.T
+    into_newest = newest > 0
     weighted = float((weight * after).sum() / max(weight.sum(), 1e-12))
+    across_weighted = float((across * after).sum() / max(across.sum(), 1e-12))
     return (
         f"{np.median(before):.2f} | {np.median(after):.2f} | "
-        f"{(after < ON_LINE_PX).mean():.2f} | {weighted:.2f} | {len(rows)}"
+        f"{(after < ON_LINE_PX).mean():.2f} | {weighted:.2f} | {across_weighted:.2f} | "
+        f"{np.median(before[into_newest]):.2f} → {np.median(after[into_newest]):.2f} | "
+        f"{len(rows)}"
     )
 
 
@@ -149,9 +172,11 @@ def main() -> None:
     graph = graph_options(args)
     print(
         "| weights | sequences | median before (px) | median after (px) | "
-        f"share within {ON_LINE_PX} px | confidence-weighted mean after (px) | edge updates |"
+        f"share within {ON_LINE_PX} px | confidence-weighted mean after (px) | "
+        "weighted by the information across the line (px) | into the newest frame: median "
+        "before → after (px) | edge updates |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for weights in args.weights:
         file = None if weights == "shipped" else weights
         groups: dict[str, list[np.ndarray]] = defaultdict(list)
