@@ -371,6 +371,32 @@ def _long_flow_confidence_oriented() -> Recipe:
 LONG_FLOW_CONFIDENCE_ORIENTED_RECIPE = _long_flow_confidence_oriented()
 
 
+#: flow steps of `long-flow-near` (a continuation of a finished flow pre-training)
+NEAR_FLOW_STEPS = 2000
+#: its share of edges starting near their truth, and how near (feature pixels per axis)
+NEAR_FRACTION = 0.5
+NEAR_DISPLACEMENT_PX = 1.0
+
+
+def _long_flow_near() -> Recipe:
+    """`long-flow-photo`'s flow sub-stage continued (``pretrain --flow-only --init``) with
+    half of the edges starting within a pixel of their truth: the odometry's edges into a
+    new frame start there, with no hidden state, and the network's first δ moved them
+    farther off their epipolar lines on real video where Lucas-Kanade's landed on them
+    (docs/experiments/oriented-confidence.md)."""
+    r = LONG_FLOW_PHOTO_RECIPE
+    flow = replace(
+        r.flow,
+        near_fraction=NEAR_FRACTION,
+        near_displacement_px=NEAR_DISPLACEMENT_PX,
+        optim=replace(r.flow.optim, steps=NEAR_FLOW_STEPS),
+    )
+    return replace(r, name="long-flow-near", flow=flow)
+
+
+LONG_FLOW_NEAR_RECIPE = _long_flow_near()
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -392,5 +418,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         MID_FLOW_PHOTO_LIGHT_RECIPE,
         LONG_FLOW_CONFIDENCE_RECIPE,
         LONG_FLOW_CONFIDENCE_ORIENTED_RECIPE,
+        LONG_FLOW_NEAR_RECIPE,
     )
 }

@@ -37,6 +37,28 @@ def test_the_far_share_starts_in_the_stated_ring():
     assert float(shift[far].mean(0).abs().max()) < 0.5
 
 
+def test_the_near_share_starts_within_its_bound_and_leaves_the_far_share_alone():
+    config = replace(
+        SMALL_RECIPE.flow, far_fraction=0.2, near_fraction=0.5, near_displacement_px=0.5
+    )
+    shift = start_displacements(E, config, torch.Generator().manual_seed(2))
+    reach = shift.abs().amax(1)
+    far = reach > config.max_displacement
+    near = reach <= 0.5
+    assert float(far.float().mean()) == pytest.approx(0.2, abs=0.02)
+    # half of the others within ±0.5 per axis (plus the few uniform starts that land there)
+    share = float(near.float().mean()) / 0.8
+    assert share == pytest.approx(0.5 + 0.5 * (0.5 / 4) ** 2, abs=0.03)
+    assert float(shift[near].abs().mean()) == pytest.approx(0.25, rel=0.05)
+    # without a near share the starts are the far setting's alone, draw for draw
+    plain = start_displacements(
+        E, replace(config, near_fraction=0.0), torch.Generator().manual_seed(2)
+    )
+    assert torch.equal(plain[far], shift[far])
+    with pytest.raises(ValueError, match="near_fraction"):
+        replace(SMALL_RECIPE.flow, near_fraction=1.5)
+
+
 def test_far_settings_are_checked():
     with pytest.raises(ValueError, match="far_fraction"):
         replace(SMALL_RECIPE.flow, far_fraction=1.5)

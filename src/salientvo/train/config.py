@@ -103,6 +103,13 @@ class HomographyStageConfig:
     #: (docs/experiments/confidence-calibration.md)
     far_fraction: float = 0.0
     far_displacement_px: tuple[float, float] = (8.0, 24.0)
+    #: this share of the edges (of those not far) instead starts near its truth, uniform in
+    #: ±``near_displacement_px`` per axis: in the odometry the edges into a new frame start
+    #: at the motion model's guess, most of them a fraction of a pixel off their line, with
+    #: no hidden state yet, and δ must leave them there (docs/experiments/
+    #: oriented-confidence.md: the network's first δ moved them farther off on real video)
+    near_fraction: float = 0.0
+    near_displacement_px: float = 1.0
     #: edges whose point is hidden in the target frame (occluded or outside it) train the
     #: confidence too: their NLL with δ detached (the homography still says where the
     #: point is), so that the confidence learns to fall where the point cannot be seen
@@ -131,6 +138,8 @@ class HomographyStageConfig:
         low, high = self.far_displacement_px
         if not 0 < low <= high:
             raise ValueError("far_displacement_px must be a range (low, high), 0 < low <= high")
+        if not 0 <= self.near_fraction <= 1 or self.near_displacement_px <= 0:
+            raise ValueError("need near_fraction in [0, 1] and near_displacement_px > 0")
 
 
 @dataclass(frozen=True)

@@ -215,16 +215,24 @@ def start_displacements(
 ) -> torch.Tensor:
     """(E, 2) displacements of the edges' starts from their true positions: uniform in
     ±max_displacement per axis, except a ``far_fraction`` share (chosen at random) beyond
-    reach, of a length uniform in ``far_displacement_px`` and a uniform direction."""
+    reach, of a length uniform in ``far_displacement_px`` and a uniform direction, and a
+    ``near_fraction`` share of the others uniform in ±near_displacement_px per axis."""
     shift = (torch.rand(E, 2, generator=generator) * 2 - 1) * config.max_displacement
-    if config.far_fraction == 0:  # (draws nothing more: the same starts as without it)
-        return shift
-    far = torch.rand(E, generator=generator) < config.far_fraction
-    low, high = config.far_displacement_px
-    length = low + (high - low) * torch.rand(E, generator=generator)
-    angle = torch.rand(E, generator=generator) * (2 * torch.pi)
-    ring = torch.stack([angle.cos(), angle.sin()], 1) * length[:, None]
-    return torch.where(far[:, None], ring, shift)
+    # (a share of 0 draws nothing: the same starts as without the setting)
+    if config.far_fraction > 0:
+        far = torch.rand(E, generator=generator) < config.far_fraction
+        low, high = config.far_displacement_px
+        length = low + (high - low) * torch.rand(E, generator=generator)
+        angle = torch.rand(E, generator=generator) * (2 * torch.pi)
+        ring = torch.stack([angle.cos(), angle.sin()], 1) * length[:, None]
+        shift = torch.where(far[:, None], ring, shift)
+    else:
+        far = torch.zeros(E, dtype=torch.bool)
+    if config.near_fraction > 0:
+        near = (torch.rand(E, generator=generator) < config.near_fraction) & ~far
+        close = (torch.rand(E, 2, generator=generator) * 2 - 1) * config.near_displacement_px
+        shift = torch.where(near[:, None], close, shift)
+    return shift
 
 
 def pretrain_loss(
