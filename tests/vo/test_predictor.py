@@ -33,10 +33,15 @@ def _predict(network, images, precision: Precision, salient: bool):
     return centres, predictor.predict(request)
 
 
-def test_bfloat16_predictions_are_float32_and_close_to_the_float32_ones(tmp_path):
+def _two_frames(tmp_path) -> list[torch.Tensor]:
+    """Frames 0 and 2 (3, 240, 320) of a rendered sequence."""
     render_sequence(SynthConfig(frames=3, seed=1, width=320, height=240), tmp_path / "seq")
     seq = read_tartanair(tmp_path / "seq")
-    images = [torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous() for i in (0, 2)]
+    return [torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous() for i in (0, 2)]
+
+
+def test_bfloat16_predictions_are_float32_and_close_to_the_float32_ones(tmp_path):
+    images = _two_frames(tmp_path)
     network = load_weights(shipped_weights(CPU_NETWORK))
     # Random patches (the same generator): the same centres, so the flows compare.
     centres32, full = _predict(network, images, Precision.FLOAT32, salient=False)
@@ -59,9 +64,7 @@ def test_bfloat16_predictions_are_float32_and_close_to_the_float32_ones(tmp_path
 
 
 def test_an_oriented_network_gives_each_edge_its_source_patch_axes(tmp_path):
-    render_sequence(SynthConfig(frames=3, seed=1, width=320, height=240), tmp_path / "seq")
-    seq = read_tartanair(tmp_path / "seq")
-    images = [torch.from_numpy(seq.image(i)).permute(2, 0, 1).contiguous() for i in (0, 2)]
+    images = _two_frames(tmp_path)
     shipped = load_weights(shipped_weights(CPU_NETWORK))
     _, plain = _predict(shipped, images, Precision.FLOAT32, salient=True)
     assert plain.axes is None  # the paper's Σ: on x and y
