@@ -30,11 +30,10 @@ from salientvo.nn.correlation import correlate, feature_pyramid, patch_features
 from salientvo.nn.encoder import normalise_images
 from salientvo.nn.grid import feature_to_image, image_to_feature
 from salientvo.nn.network import SalientVONet
+from salientvo.nn.structure import PIXEL_MAX
 from salientvo.train.config import ConfidenceTarget, HomographyStageConfig, SubStage
 from salientvo.train.losses import MIN_CONFIDENCE, feature_loss, flow_nll, masked_mean
 from salientvo.train.unroll import select_patches
-
-PIXEL_MAX = 255.0
 
 
 @dataclass(frozen=True)
