@@ -22,7 +22,10 @@ distance after (the mean of each edge's two weights), and the same mean weighted
 edge's information across its line (what the BA sees of the error measured: the weights on
 their axes, x and y or an oriented confidence's, projected on the line's normal); then the
 median before and after of the edges into the newest frame alone (where the odometry's
-start is the motion model's guess: how much of its error δ takes out).
+start is the motion model's guess: how much of its error δ takes out), and the medians
+before → after by the target frame's age (frames since it arrived: 1, 2, 3 or more; the
+start there is the bundle adjustment's reprojection after the earlier updates, so a δ that
+keeps its targets shows the same after as the age before).
 """
 
 from __future__ import annotations
@@ -55,6 +58,8 @@ KLT = "klt"
 MIN_BASELINE = 0.25
 #: "on the line": within this many feature pixels
 ON_LINE_PX = 0.5
+#: the target frame's ages (frames since it arrived) reported one by one; older ones pooled
+AGES = (1, 2, 3)
 
 
 class EpipolarAudit:
@@ -71,7 +76,8 @@ class EpipolarAudit:
         self.min_baseline = MIN_BASELINE * float(steps.median())
         #: (frames, M, 2) each frame's patch centres (feature pixels), filled as they come
         self.centres: torch.Tensor | None = None
-        #: (E, 5): before, after, confidence, information across the line, into the newest
+        #: (E, 5): before, after, confidence, information across the line, the target
+        #: frame's age (frames since it arrived; 0: the newest)
         self.rows: list[np.ndarray] = []
 
     def add_frame(self, frame_id: int, image: torch.Tensor, generator: torch.Generator):
@@ -102,8 +108,8 @@ class EpipolarAudit:
             after = sampson_distance(F, x_i, now + out.delta.double())
             weight = out.weight.double().mean(1)
             across = _across_line_weight(F, x_i, out)
-            newest = (tgt == ids.max()).double()
-            rows = torch.stack([before, after, weight, across, newest], 1)
+            age = (ids.max() - tgt).double()
+            rows = torch.stack([before, after, weight, across, age], 1)
             self.rows.append(rows[keep].numpy())
         return out
 
@@ -151,15 +157,21 @@ def audit(weights: str | None, seq: ImageSequence, config: EvalConfig) -> np.nda
 
 
 def summary(rows: np.ndarray) -> str:
-    before, after, weight, across, newest = rows.T
-    into_newest = newest > 0
+    before, after, weight, across, age = rows.T
+    into_newest = age == 0
+    by_age = []
+    for a in AGES:
+        sel = age >= a if a == AGES[-1] else age == a
+        by_age.append(
+            f"{np.median(before[sel]):.2f} → {np.median(after[sel]):.2f}" if sel.any() else "-"
+        )
     weighted = float((weight * after).sum() / max(weight.sum(), 1e-12))
     across_weighted = float((across * after).sum() / max(across.sum(), 1e-12))
     return (
         f"{np.median(before):.2f} | {np.median(after):.2f} | "
         f"{(after < ON_LINE_PX).mean():.2f} | {weighted:.2f} | {across_weighted:.2f} | "
         f"{np.median(before[into_newest]):.2f} → {np.median(after[into_newest]):.2f} | "
-        f"{len(rows)}"
+        f"{' / '.join(by_age)} | {len(rows)}"
     )
 
 
@@ -174,9 +186,10 @@ def main() -> None:
         "| weights | sequences | median before (px) | median after (px) | "
         f"share within {ON_LINE_PX} px | confidence-weighted mean after (px) | "
         "weighted by the information across the line (px) | into the newest frame: median "
-        "before → after (px) | edge updates |"
+        "before → after (px) | target frame 1 / 2 / ≥ 3 frames old: median before → after "
+        "(px) | edge updates |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for weights in args.weights:
         file = None if weights == "shipped" else weights
         groups: dict[str, list[np.ndarray]] = defaultdict(list)
