@@ -397,6 +397,19 @@ def _long_flow_near() -> Recipe:
 LONG_FLOW_NEAR_RECIPE = _long_flow_near()
 
 
+def _long_flow_near_norm() -> Recipe:
+    """`long-flow-near` with δ trained by the length of its error instead of eq. 7's
+    confidence-weighted squared error, whose gradient (2 w e) vanishes with the error: on
+    the odometry's edges the network's δ settles 0.16-0.17 feature px off the epipolar
+    lines on hospital after two updates, Lucas-Kanade's 0.03 (docs/experiments/
+    near-start-flow.md)."""
+    r = LONG_FLOW_NEAR_RECIPE
+    return replace(r, name="long-flow-near-norm", flow=replace(r.flow, delta_loss="norm"))
+
+
+LONG_FLOW_NEAR_NORM_RECIPE = _long_flow_near_norm()
+
+
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
@@ -419,5 +432,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         LONG_FLOW_CONFIDENCE_RECIPE,
         LONG_FLOW_CONFIDENCE_ORIENTED_RECIPE,
         LONG_FLOW_NEAR_RECIPE,
+        LONG_FLOW_NEAR_NORM_RECIPE,
     )
 }

@@ -132,6 +132,43 @@ def test_landed_target_trains_the_confidence_and_leaves_delta_to_the_nll():
         replace(SMALL_RECIPE.flow, landed_px=0.0)
 
 
+def test_the_norm_delta_loss_weighs_sub_pixel_errors_as_large_ones():
+    from salientvo.train.losses import flow_nll
+    from salientvo.train.pretrain import ERROR_LENGTH_EPS_PX, _flow_term, error_length
+
+    config = replace(SMALL_RECIPE.flow, delta_loss="norm")
+    delta_true = torch.tensor([[0.3, -0.4], [6.0, 8.0]], dtype=torch.float64)  # 0.5 and 10 px
+    delta = torch.zeros(2, 2, dtype=torch.float64, requires_grad=True)
+    weight = torch.full((2, 2), 0.5, dtype=torch.float64, requires_grad=True)
+    visible = torch.ones(2, dtype=torch.bool)
+    _flow_term(delta_true, delta, weight, visible, config).backward()
+    # δ: the mean of the errors' lengths, a gradient of (almost) unit length on each edge,
+    # pointing away from the truth, whatever the error's size
+    lengths = delta.grad.norm(dim=1) * 2
+    assert torch.allclose(lengths, torch.ones(2, dtype=torch.float64), atol=1e-3)
+    assert torch.allclose(
+        delta.grad * 2 / lengths[:, None], -delta_true / delta_true.norm(dim=1, keepdim=True)
+    )
+    # the NLL would give the 0.5 px edge a twentieth of the 10 px edge's pull
+    d = torch.zeros(2, 2, dtype=torch.float64, requires_grad=True)
+    flow_nll(delta_true, d, weight.detach()).sum().backward()
+    assert float(d.grad[0].norm() / d.grad[1].norm()) == pytest.approx(0.05)
+    # the confidence: the NLL's gradient with δ held fixed
+    w = torch.full((2, 2), 0.5, dtype=torch.float64, requires_grad=True)
+    flow_nll(delta_true, delta.detach(), w).mean().backward()
+    assert torch.allclose(weight.grad, w.grad)
+    # the length itself: exact away from zero, zero with a finite gradient at a perfect δ
+    assert float(error_length(delta_true, torch.zeros(2, 2, dtype=torch.float64))[1]) == (
+        pytest.approx(10.0, abs=ERROR_LENGTH_EPS_PX)
+    )
+    perfect = delta_true.clone().requires_grad_(True)
+    length = error_length(delta_true, perfect)
+    length.sum().backward()
+    assert float(length.detach().abs().max()) == 0.0 and bool(torch.isfinite(perfect.grad).all())
+    with pytest.raises(ValueError, match="delta_loss"):
+        replace(SMALL_RECIPE.flow, delta_loss="l1")
+
+
 def test_an_oriented_confidence_takes_the_nll_on_its_axes():
     import numpy as np
 

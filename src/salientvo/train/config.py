@@ -57,6 +57,13 @@ class SubStage(StrEnum):
     FLOW = "flow"
 
 
+class DeltaLoss(StrEnum):
+    """What trains the flow pre-training's δ (see :attr:`HomographyStageConfig.delta_loss`)."""
+
+    NLL = "nll"
+    NORM = "norm"
+
+
 class ConfidenceTarget(StrEnum):
     """What trains the flow pre-training's confidence (see
     :attr:`HomographyStageConfig.confidence_target`)."""
@@ -122,6 +129,12 @@ class HomographyStageConfig:
     #: squared error with the confidence held fixed
     confidence_target: ConfidenceTarget = ConfidenceTarget.NLL
     landed_px: float = 1.0
+    #: what trains δ. "nll": eq. 7's weighted squared error (with a confidence below 1 its
+    #: gradient, 2 w e, vanishes as the error e does: edges a fraction of a pixel off teach
+    #: δ almost nothing). "norm": the Euclidean length of the error (DPVO's flow loss; a
+    #: gradient of unit length at any error, so sub-pixel errors weigh as much as large
+    #: ones), the confidence then trained by its own target with δ held fixed
+    delta_loss: DeltaLoss = DeltaLoss.NLL
     #: γ of the feature loss (logits are γ · cosine similarity)
     temperature: float = 10.0
     weight_salient: float = 1.0
@@ -131,6 +144,7 @@ class HomographyStageConfig:
     def __post_init__(self) -> None:
         _check_choice(self, "sub_stage", SubStage)
         _check_choice(self, "confidence_target", ConfidenceTarget)
+        _check_choice(self, "delta_loss", DeltaLoss)
         if self.landed_px <= 0:
             raise ValueError("landed_px must be positive")
         if not 0 <= self.far_fraction <= 1:

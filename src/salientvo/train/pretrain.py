@@ -31,9 +31,13 @@ from salientvo.nn.encoder import normalise_images
 from salientvo.nn.grid import feature_to_image, image_to_feature
 from salientvo.nn.network import SalientVONet
 from salientvo.nn.structure import PIXEL_MAX
-from salientvo.train.config import ConfidenceTarget, HomographyStageConfig, SubStage
+from salientvo.train.config import ConfidenceTarget, DeltaLoss, HomographyStageConfig, SubStage
 from salientvo.train.losses import MIN_CONFIDENCE, feature_loss, flow_nll, masked_mean
 from salientvo.train.unroll import select_patches
+
+#: below this error (feature pixels) :func:`error_length` turns quadratic: a finite gradient
+#: at a perfect δ, far below the sub-pixel errors it is meant to teach (0.05-0.5 px)
+ERROR_LENGTH_EPS_PX = 0.01
 
 
 @dataclass(frozen=True)
@@ -179,18 +183,45 @@ def _flow_term(
     """One iteration's L_δ: the NLL over the visible edges; with ``hidden_confidence`` over
     every edge, the hidden ones with δ detached (they train the confidence only). With
     ``confidence_target`` "landed" the confidence is trained by :func:`landed_loss`
-    instead and the NLL trains δ only."""
+    instead and the NLL trains δ only. With ``delta_loss`` "norm" δ is trained by
+    :func:`error_length` over the visible edges and the confidence by its target with δ
+    held fixed."""
     if config.hidden_confidence:
         delta = torch.where(visible[:, None], delta, delta.detach())
         mask = torch.ones_like(visible)
     else:
         mask = visible
+    if config.delta_loss is DeltaLoss.NORM:
+        confidence = _confidence_term(delta_true, delta.detach(), weight, visible, mask, config)
+        return masked_mean(error_length(delta_true, delta), visible) + confidence
     if config.confidence_target is ConfidenceTarget.NLL:
         return masked_mean(flow_nll(delta_true, delta, weight), mask)
     # the NLL's gradient for δ (w held fixed), and the confidence's own target
     nll = flow_nll(delta_true, delta, weight.detach())
     landed = landed_loss(delta_true, delta.detach(), weight, visible, config.landed_px)
     return masked_mean(nll, visible) + masked_mean(landed, mask)
+
+
+def _confidence_term(
+    delta_true: torch.Tensor,
+    delta: torch.Tensor,
+    weight: torch.Tensor,
+    visible: torch.Tensor,
+    mask: torch.Tensor,
+    config: HomographyStageConfig,
+) -> torch.Tensor:
+    """The confidence's loss for a δ held fixed: the NLL over ``mask``, or the landed
+    cross-entropy."""
+    if config.confidence_target is ConfidenceTarget.NLL:
+        return masked_mean(flow_nll(delta_true, delta, weight), mask)
+    return masked_mean(landed_loss(delta_true, delta, weight, visible, config.landed_px), mask)
+
+
+def error_length(delta_true: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+    """(E,) the length of each edge's error (feature pixels), smoothed within
+    ``ERROR_LENGTH_EPS_PX`` of zero so that its gradient stays finite at a perfect δ."""
+    e = delta_true - delta
+    return ((e * e).sum(-1) + ERROR_LENGTH_EPS_PX**2).sqrt() - ERROR_LENGTH_EPS_PX
 
 
 def landed_loss(
