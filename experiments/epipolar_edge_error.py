@@ -3,6 +3,7 @@ any sequence with ground-truth poses (no depth needed).
 
     python experiments/epipolar_edge_error.py WEIGHTS [WEIGHTS ...] [--tuning DIR]
         [--patch-lifetime N] [--keyframe-index K] [--image-margin PX]
+        [--only hospital|kitti06|tuning ...] [--grayscale]
 
 ``shipped`` names the shipped model, ``klt`` the classical front end (corners and
 Lucas-Kanade tracks, `salientvo.eval.klt`) in the network's place. The odometry (CPU preset
@@ -25,7 +26,9 @@ median before and after of the edges into the newest frame alone (where the odom
 start is the motion model's guess: how much of its error δ takes out), and the medians
 before → after by the target frame's age (frames since it arrived: 1, 2, 3 or more; the
 start there is the bundle adjustment's reprojection after the earlier updates, so a δ that
-keeps its targets shows the same after as the age before).
+keeps its targets shows the same after as the age before). ``--grayscale`` feeds every
+frame as its luminance in all three channels (as a monochrome camera's frames reach the
+network), ``--only`` audits those sequence families alone.
 """
 
 from __future__ import annotations
@@ -58,6 +61,9 @@ KLT = "klt"
 MIN_BASELINE = 0.25
 #: "on the line": within this many feature pixels
 ON_LINE_PX = 0.5
+#: the sequence families: the real ones of weights_ate.REAL and the rendered tuning set
+TUNING = "tuning"
+FAMILIES = (*(name for name, *_ in REAL), TUNING)
 #: the target frame's ages (frames since it arrived) reported one by one; older ones pooled
 AGES = (1, 2, 3)
 
@@ -136,7 +142,19 @@ def _odometry(weights: str | None, config: EvalConfig) -> OdometrySetup:
     )
 
 
-def audit(weights: str | None, seq: ImageSequence, config: EvalConfig) -> np.ndarray:
+#: the luminance weights of ITU-R BT.601 (R, G, B)
+LUMA_RGB = (0.299, 0.587, 0.114)
+
+
+def luminance_rgb(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8: the image's luminance in all three channels."""
+    y = (rgb.astype(np.float32) @ np.asarray(LUMA_RGB, np.float32)).round().clip(0, 255)
+    return np.repeat(y.astype(np.uint8)[:, :, None], 3, axis=2)
+
+
+def audit(
+    weights: str | None, seq: ImageSequence, config: EvalConfig, grayscale: bool = False
+) -> np.ndarray:
     setup = _odometry(weights, config)
     vo = setup.odometry
     prepare = FramePreparer(seq.calibration)
@@ -151,6 +169,8 @@ def audit(weights: str | None, seq: ImageSequence, config: EvalConfig) -> np.nda
     vo.predictor = recorder
     for i in range(len(seq)):
         frame = prepare(seq.image(i), str(seq.image_paths[i]))
+        if grayscale:
+            frame = luminance_rgb(frame)
         image = torch.from_numpy(transform(frame)).permute(2, 0, 1).contiguous()
         vo.track(image, float(seq.timestamps[i]), K)
     return np.concatenate(recorder.rows) if recorder.rows else np.zeros((0, 5))
@@ -179,6 +199,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("weights", nargs="+")
     parser.add_argument("--tuning", type=Path, default=Path("out/tuning"))
+    parser.add_argument("--only", nargs="+", choices=[*FAMILIES], default=[*FAMILIES])
+    parser.add_argument("--grayscale", action="store_true")
     add_graph_options(parser)
     args = parser.parse_args()
     graph = graph_options(args)
@@ -194,11 +216,15 @@ def main() -> None:
         file = None if weights == "shipped" else weights
         groups: dict[str, list[np.ndarray]] = defaultdict(list)
         for name, dataset, folder, size in REAL:
+            if name not in args.only:
+                continue
             for seq in find_sequences(dataset, SEQUENCES / folder):
                 config = EvalConfig(weights=file, resize=size, **graph)
-                groups[name].append(audit(file, seq, config))
-        for seq in tuning_sequences(args.tuning):
-            groups["tuning set"].append(audit(file, seq, EvalConfig(weights=file, **graph)))
+                groups[name].append(audit(file, seq, config, args.grayscale))
+        if TUNING in args.only:
+            for seq in tuning_sequences(args.tuning):
+                config = EvalConfig(weights=file, **graph)
+                groups["tuning set"].append(audit(file, seq, config, args.grayscale))
         for name, parts in groups.items():
             print(f"| {weights} | {name} | {summary(np.concatenate(parts))} |", flush=True)
 
