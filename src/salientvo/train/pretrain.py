@@ -192,14 +192,13 @@ def _flow_term(
     else:
         mask = visible
     if config.delta_loss is DeltaLoss.NORM:
-        confidence = _confidence_term(delta_true, delta.detach(), weight, visible, mask, config)
-        return masked_mean(error_length(delta_true, delta), visible) + confidence
-    if config.confidence_target is ConfidenceTarget.NLL:
+        delta_term = masked_mean(error_length(delta_true, delta), visible)
+    elif config.confidence_target is ConfidenceTarget.NLL:
         return masked_mean(flow_nll(delta_true, delta, weight), mask)
-    # the NLL's gradient for δ (w held fixed), and the confidence's own target
-    nll = flow_nll(delta_true, delta, weight.detach())
-    landed = landed_loss(delta_true, delta.detach(), weight, visible, config.landed_px)
-    return masked_mean(nll, visible) + masked_mean(landed, mask)
+    else:  # the NLL's gradient for δ (w held fixed)
+        delta_term = masked_mean(flow_nll(delta_true, delta, weight.detach()), visible)
+    confidence = _confidence_term(delta_true, delta.detach(), weight, visible, mask, config)
+    return delta_term + confidence
 
 
 def _confidence_term(
