@@ -299,6 +299,27 @@ def test_a_run_resumes_only_with_the_settings_and_data_it_began_with(
     assert run_pose_stage(recipe, "pose", data, tmp_path, resume=True).steps_done == 4
 
 
+def test_a_setting_added_since_a_run_began_does_not_block_its_resume_at_its_default(
+    sequence_root: Path, tmp_path: Path
+) -> None:
+    import json
+
+    recipe = _short(steps=4)
+    data = sequence_root / "train"
+    run_pose_stage(recipe, "pose", data, tmp_path, stop_after=2)
+    config_file = next(tmp_path.rglob("config.json"))
+    written = json.loads(config_file.read_text())
+    # as a run written before these settings existed: one of the stage, one nested deeper
+    del written["settings"]["confidence_only"]
+    del written["settings"]["clip"]["max_pose_distance"]
+    config_file.write_text(json.dumps(written))
+    # the same setting away from its default is another run
+    other = replace(recipe, pose=replace(recipe.pose, confidence_only=True))
+    with pytest.raises(TrainingError, match="another settings"):
+        run_pose_stage(other, "pose", data, tmp_path, resume=True)
+    assert run_pose_stage(recipe, "pose", data, tmp_path, resume=True).steps_done == 4
+
+
 def test_the_seed_option_sets_every_stage_and_is_recorded(
     sequence_root: Path, tmp_path: Path
 ) -> None:

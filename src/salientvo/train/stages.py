@@ -15,7 +15,7 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import MISSING, Field, asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -394,19 +394,31 @@ def _write_run_files(
     if resume:
         if not has_checkpoint(run_dir):
             raise TrainingError(f"{run_dir}: no checkpoint to resume from")
-        _check_same_run(run_dir, config, manifest)
+        _check_same_run(
+            run_dir, config, manifest, {"network": recipe.network, "settings": settings}
+        )
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / CONFIG_FILE, json.dumps(config, indent=2, sort_keys=True))
     atomic_write_text(run_dir / MANIFEST_FILE, json.dumps(manifest, indent=2))
 
 
-def _check_same_run(run_dir: Path, config: dict[str, Any], manifest: dict[str, Any]) -> None:
+def _check_same_run(
+    run_dir: Path, config: dict[str, Any], manifest: dict[str, Any], sources: dict[str, Any]
+) -> None:
     """A resumed run must have the recipe, settings, start weights and data it began with
-    (runs written before the start weights were recorded are not checked for them)."""
+    (runs written before the start weights were recorded are not checked for them; a
+    setting added since the run began counts as the same where it holds its default, the
+    behaviour the run had). ``sources``: the dataclasses that some of ``config``'s entries
+    were written from."""
     differ = []
     if (run_dir / CONFIG_FILE).is_file():
         before = json.loads((run_dir / CONFIG_FILE).read_text())
-        differ = [k for k in config if k in before and before[k] != config[k]]
+        for k in config:
+            if k not in before:
+                continue
+            now = _without_added_defaults(config[k], before[k], sources.get(k))
+            if before[k] != now:
+                differ.append(k)
     manifest_path = run_dir / MANIFEST_FILE
     if manifest_path.is_file() and json.loads(manifest_path.read_text()) != manifest:
         differ.append("data")
@@ -415,6 +427,33 @@ def _check_same_run(run_dir: Path, config: dict[str, Any], manifest: dict[str, A
             f"{run_dir} was started with another {', '.join(differ)}; resume it with the "
             "same recipe, options and data, or start a new run folder"
         )
+
+
+def _without_added_defaults(now: Any, before: Any, source: Any) -> Any:
+    """``now`` (a config entry as written from the dataclass ``source``) without the fields
+    that ``before`` (the same entry as a run first wrote it) lacks and that hold their
+    default in ``source``, at any depth."""
+    if not (isinstance(now, dict) and isinstance(before, dict) and is_dataclass(source)):
+        return now
+    out = dict(now)
+    for f in fields(source):
+        if f.name not in now:
+            continue
+        value = getattr(source, f.name)
+        if f.name not in before:
+            if _holds_default(f, value):
+                del out[f.name]
+        else:
+            out[f.name] = _without_added_defaults(now[f.name], before[f.name], value)
+    return out
+
+
+def _holds_default(f: Field, value: Any) -> bool:
+    if f.default is not MISSING:
+        return value == f.default
+    if f.default_factory is not MISSING:
+        return value == f.default_factory()
+    return False
 
 
 def run_pretrain(
