@@ -37,6 +37,7 @@ import argparse
 from collections import defaultdict
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -142,14 +143,9 @@ def _odometry(weights: str | None, config: EvalConfig) -> OdometrySetup:
     )
 
 
-#: the luminance weights of ITU-R BT.601 (R, G, B)
-LUMA_RGB = (0.299, 0.587, 0.114)
-
-
 def luminance_rgb(rgb: np.ndarray) -> np.ndarray:
     """(H, W, 3) uint8: the image's luminance in all three channels."""
-    y = (rgb.astype(np.float32) @ np.asarray(LUMA_RGB, np.float32)).round().clip(0, 255)
-    return np.repeat(y.astype(np.uint8)[:, :, None], 3, axis=2)
+    return cv2.cvtColor(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
 
 
 def audit(

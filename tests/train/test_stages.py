@@ -302,8 +302,6 @@ def test_a_run_resumes_only_with_the_settings_and_data_it_began_with(
 def test_a_setting_added_since_a_run_began_does_not_block_its_resume_at_its_default(
     sequence_root: Path, tmp_path: Path
 ) -> None:
-    import json
-
     recipe = _short(steps=4)
     data = sequence_root / "train"
     run_pose_stage(recipe, "pose", data, tmp_path, stop_after=2)
