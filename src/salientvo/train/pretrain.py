@@ -105,18 +105,28 @@ def pair_edges(N: int, M: int, device: torch.device) -> Edges:
     return Edges(source=source, target=j.repeat_interleave(M), patch=patch)
 
 
-def _flow_loss(
+@dataclass(frozen=True)
+class FlowEdges:
+    """The flow sub-stage's edges of one sample and what their unroll reads."""
+
+    edges: Edges
+    patches: torch.Tensor  # (N·M, C, P, P) matching features of the patches
+    context: torch.Tensor  # (N·M, D) context features at the patch centres
+    pyramid: list[torch.Tensor]  # the correlation's pyramid of the matching features
+    true_coords: torch.Tensor  # (E, P², 2) every patch pixel's true position in the target
+    true_centre: torch.Tensor  # (E, 2) the patch centre's true position in the target
+    visible: torch.Tensor  # (E,) bool: the centre is visible in both frames (the mask O)
+
+
+def flow_edges(
     model: SalientVONet,
     sample: HomographySample,
     fmap: torch.Tensor,
     cmap: torch.Tensor,
     centres: torch.Tensor,
-    config: HomographyStageConfig,
-    generator: torch.Generator,
-    axes: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, float]:
-    """Eq. 8 over every ordered frame pair; ``axes`` (N, M, 2, 2): those the confidence
-    applies along (the NLL's residuals are taken on them), None: the image's x and y."""
+) -> FlowEdges:
+    """Edges from every patch (centres (N, M, 2)) to every other frame, with their true
+    positions under the sample's homographies."""
     net = model.config
     N, M = centres.shape[:2]
     device = fmap.device
@@ -141,9 +151,32 @@ def _flow_loss(
             true_coords[sel] = _to_frame(sample, i, j, c[:, None, :] + offsets[None])
             true_centre[sel] = _to_frame(sample, i, j, c)
             visible[sel] = _visible(sample, i, j, c)
+    return FlowEdges(edges, patches, context, pyramid, true_coords, true_centre, visible)
+
+
+def _flow_loss(
+    model: SalientVONet,
+    sample: HomographySample,
+    fmap: torch.Tensor,
+    cmap: torch.Tensor,
+    centres: torch.Tensor,
+    config: HomographyStageConfig,
+    generator: torch.Generator,
+    axes: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, float]:
+    """Eq. 8 over every ordered frame pair; ``axes`` (N, M, 2, 2): those the confidence
+    applies along (the NLL's residuals are taken on them), None: the image's x and y."""
+    net = model.config
+    N, M = centres.shape[:2]
+    device = fmap.device
+    setup = flow_edges(model, sample, fmap, cmap, centres)
+    source, target, patch = setup.edges.source, setup.edges.target, setup.edges.patch
+    patches, context, pyramid = setup.patches, setup.context, setup.pyramid
+    true_centre, visible = setup.true_centre, setup.visible
+    P = net.patch_size
     E = source.shape[0]
     shift = start_displacements(E, config, generator)
-    coords = (true_coords + shift.to(device)[:, None, :]).reshape(E, P, P, 2)
+    coords = (setup.true_coords + shift.to(device)[:, None, :]).reshape(E, P, P, 2)
     hidden = torch.zeros(E, net.context_dim, device=device)
     centre_index = (P * P) // 2
     on_axes = _on_axes(None if axes is None else axes.reshape(N * M, 2, 2)[patch])
