@@ -409,6 +409,30 @@ def _long_flow_near_norm() -> Recipe:
 
 LONG_FLOW_NEAR_NORM_RECIPE = _long_flow_near_norm()
 
+#: `long-flow-near-late`: updates per sample, the later ones' weight and the steps
+LATE_ITERATIONS = 8
+LATE_ITERATION_GAMMA = 0.8
+LATE_FLOW_STEPS = 1000
+
+
+def _long_flow_near_late() -> Recipe:
+    """`long-flow-near` with 8 updates per sample (6 before) and the later ones weighing
+    more (γ = 0.8: the last 4.8× the first), continued from a finished `long-flow-near`
+    run: from a true start the error dips to 0.11 px at the third update and rises to 0.13
+    by the eighth, on rendered pairs and the pre-training's own samples alike
+    (docs/experiments/homography-floor.md)."""
+    r = LONG_FLOW_NEAR_RECIPE
+    flow = replace(
+        r.flow,
+        iterations=LATE_ITERATIONS,
+        iteration_gamma=LATE_ITERATION_GAMMA,
+        optim=replace(r.flow.optim, steps=LATE_FLOW_STEPS),
+    )
+    return replace(r, name="long-flow-near-late", flow=flow)
+
+
+LONG_FLOW_NEAR_LATE_RECIPE = _long_flow_near_late()
+
 
 EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
     r.name: r
@@ -433,5 +457,6 @@ EXPERIMENTAL_RECIPES: dict[str, Recipe] = {
         LONG_FLOW_CONFIDENCE_ORIENTED_RECIPE,
         LONG_FLOW_NEAR_RECIPE,
         LONG_FLOW_NEAR_NORM_RECIPE,
+        LONG_FLOW_NEAR_LATE_RECIPE,
     )
 }

@@ -193,3 +193,40 @@ def test_an_oriented_confidence_takes_the_nll_on_its_axes():
     assert oriented.final_flow_error == plain.final_flow_error
     assert float(oriented.flow) != float(plain.flow)
     assert torch.isfinite(oriented.total)
+
+
+def test_iteration_gamma_weighs_the_later_iterations_as_stated():
+    import numpy as np
+
+    from salientvo.data.homography import HomographyConfig, make_sample
+    from salientvo.nn.network import random_network
+    from salientvo.train.pretrain import iteration_weights, pretrain_loss
+    from salientvo.train.recipes import MICRO_RECIPE
+
+    # the weights: γ^(K-1-k) scaled to a mean of 1; γ = 1 weighs every iteration alike
+    assert torch.allclose(iteration_weights(3, 1.0), torch.ones(3, dtype=torch.float64))
+    expected = torch.tensor([0.25, 0.5, 1.0], dtype=torch.float64) * 3 / 1.75
+    assert torch.allclose(iteration_weights(3, 0.5), expected)
+
+    rng = np.random.default_rng(0)
+    photo = (rng.random((160, 200, 3)) * 255).astype(np.uint8)
+    sample = make_sample(photo, HomographyConfig(frames=2, height=64, width=96), rng)
+    model = random_network(MICRO_RECIPE.network, seed=0)
+
+    def flow(iterations: int, gamma: float = 1.0) -> float:
+        config = replace(MICRO_RECIPE.flow, iterations=iterations, iteration_gamma=gamma)
+        out = pretrain_loss(model, sample, config, torch.Generator().manual_seed(0))
+        return float(out.flow)
+
+    # each iteration's own term, from the means over the first 1, 2 and 3 iterations (the
+    # same patches and starts: the iterations before are the same whatever K)
+    one, two, three = flow(1), flow(2), flow(3)
+    terms = torch.tensor([one, 2 * two - one, 3 * three - 2 * two], dtype=torch.float64)
+    assert float(terms.std()) > 1e-3  # the iterations' terms differ: the weights can show
+    for gamma in (0.5, 1e-9):
+        weighted = float((iteration_weights(3, gamma) * terms).mean())
+        assert flow(3, gamma) == pytest.approx(weighted, rel=1e-4)
+    assert flow(3, 1e-9) == pytest.approx(float(terms[-1]), rel=1e-4)  # the last alone
+    for bad in (0.0, -0.5, 1.5):
+        with pytest.raises(ValueError, match="iteration_gamma"):
+            replace(MICRO_RECIPE.flow, iteration_gamma=bad)

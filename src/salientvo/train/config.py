@@ -135,6 +135,12 @@ class HomographyStageConfig:
     #: gradient of unit length at any error, so sub-pixel errors weigh as much as large
     #: ones), the confidence then trained by its own target with δ held fixed
     delta_loss: DeltaLoss = DeltaLoss.NLL
+    #: iteration k of the K weighs iteration_gamma^(K-1-k), the weights scaled to a mean
+    #: of 1: below 1 the later iterations weigh more (RAFT's sequence loss uses 0.8), so
+    #: that δ is taught to stay where the first updates brought it (the error from a true
+    #: start dips to 0.11 px at the third update and rises to 0.13 by the eighth:
+    #: docs/experiments/homography-floor.md); 1: every iteration alike (eq. 8's mean)
+    iteration_gamma: float = 1.0
     #: γ of the feature loss (logits are γ · cosine similarity)
     temperature: float = 10.0
     weight_salient: float = 1.0
@@ -154,6 +160,8 @@ class HomographyStageConfig:
             raise ValueError("far_displacement_px must be a range (low, high), 0 < low <= high")
         if not 0 <= self.near_fraction <= 1 or self.near_displacement_px <= 0:
             raise ValueError("need near_fraction in [0, 1] and near_displacement_px > 0")
+        if not 0 < self.iteration_gamma <= 1:
+            raise ValueError("iteration_gamma must be in (0, 1]")
 
 
 @dataclass(frozen=True)

@@ -196,7 +196,17 @@ def _flow_loss(
         coords = coords + out.delta[:, None, None, :]
         error = (true_centre - (current + out.delta)).detach().norm(dim=-1)
     near = shift.abs().amax(1).to(device) <= config.max_displacement  # the error within reach
-    return torch.stack(losses).mean(), float(masked_mean(error, visible & near))
+    per_iteration = torch.stack(losses)
+    if config.iteration_gamma != 1:
+        weights = iteration_weights(len(losses), config.iteration_gamma).to(per_iteration)
+        return (weights * per_iteration).mean(), float(masked_mean(error, visible & near))
+    return per_iteration.mean(), float(masked_mean(error, visible & near))
+
+
+def iteration_weights(K: int, gamma: float) -> torch.Tensor:
+    """(K,) the weights of the flow loss's K iterations: γ^(K-1-k), scaled to a mean of 1."""
+    w = gamma ** torch.arange(K - 1, -1, -1, dtype=torch.float64)
+    return w * (K / w.sum())
 
 
 def _on_axes(axes: torch.Tensor | None) -> Callable[[torch.Tensor], torch.Tensor]:
