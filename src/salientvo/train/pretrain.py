@@ -198,8 +198,9 @@ def _flow_loss(
     near = shift.abs().amax(1).to(device) <= config.max_displacement  # the error within reach
     per_iteration = torch.stack(losses)
     if config.iteration_gamma != 1:
-        weights = iteration_weights(len(losses), config.iteration_gamma).to(per_iteration)
-        return (weights * per_iteration).mean(), float(masked_mean(error, visible & near))
+        per_iteration = (
+            iteration_weights(len(losses), config.iteration_gamma).to(per_iteration) * per_iteration
+        )
     return per_iteration.mean(), float(masked_mean(error, visible & near))
 
 
