@@ -2,7 +2,8 @@
 samples of the photos, against the flow gate's rendered pairs.
 
     python experiments/homography_floor.py WEIGHTS [WEIGHTS ...] [--photos DIR]
-        [--samples 12] [--offsets 0 0.5 1 2 4] [--iterations 8] [--clean]
+        [--samples 12] [--offsets 0 0.5 1 2 4] [--iterations 8] [--clean] [--adjacent]
+        [--peak]
 
 For each weights file, ``--samples`` homography samples (the `long-flow-near` recipe's
 homography settings, seeded apart from any training run: the data generator's seed is
