@@ -1,7 +1,7 @@
 """Copy a trained model into the package with one manifest of everything it was trained on.
 
     python scripts/export_shipped_model.py RUNS_DIR
-    python scripts/export_shipped_model.py --after-shipped STAGE RUN_DIR
+    python scripts/export_shipped_model.py --after-shipped STAGE RUN_DIR [--after-shipped ...]
 
 RUNS_DIR holds pretrain/feature, pretrain/flow, pose and refine run folders, and
 optionally pose-extend (a second pose stage, recipe `small-extend`, between pose and
@@ -11,10 +11,12 @@ after refine). The last stage present gives the weights.
 ``--after-shipped STAGE RUN_DIR``: RUN_DIR is one more stage trained from the shipped
 weights (``--init`` the packaged file); its weights replace the shipped ones and the
 stage, named STAGE, is added to the shipped manifest (whose earlier stages' run folders
-need not exist any more).
+need not exist any more). Repeated, the stages follow one another in the order given
+(each trained from the one before it) and the last one's weights are shipped.
 
 Writes src/salientvo/models/salientvo-cpu-small.safetensors (the recipe and step counts
-added to the metadata) and ...manifest.json: photo paths relative to their data root,
+added to the metadata) and ...manifest.json (into ``--out DIR`` instead, e.g. to keep a
+candidate beside its record before it ships): photo paths relative to their data root,
 sequence names, folders, frame rates and renderer seeds, per stage.
 """
 
@@ -108,33 +110,49 @@ class _Manifest:
         }
 
 
-def _write(weights: Path, manifest: _Manifest, last_stage: str) -> None:
+def _write(weights: Path, manifest: _Manifest, last_stage: str, out: Path) -> None:
     model = load_weights(weights)
     recipe = manifest.stages[last_stage]["recipe"]
     metadata = {"salientvo.recipe": recipe, "salientvo.stages": json.dumps(manifest.stages)}
-    save_weights(model, MODELS / CPU_MODEL_FILE, metadata=metadata)
-    MANIFEST.write_text(json.dumps(manifest.as_json(), indent=1) + "\n")
-    size = (MODELS / CPU_MODEL_FILE).stat().st_size / 2**20
-    print(f"{MODELS / CPU_MODEL_FILE} ({size:.1f} MiB), {MANIFEST}")
+    out.mkdir(parents=True, exist_ok=True)
+    save_weights(model, out / CPU_MODEL_FILE, metadata=metadata)
+    manifest_file = out / MANIFEST.name
+    manifest_file.write_text(json.dumps(manifest.as_json(), indent=1) + "\n")
+    size = (out / CPU_MODEL_FILE).stat().st_size / 2**20
+    print(f"{out / CPU_MODEL_FILE} ({size:.1f} MiB), {manifest_file}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", type=Path, help="RUNS_DIR, or with --after-shipped RUN_DIR")
-    parser.add_argument("--after-shipped", metavar="STAGE", default=None)
+    parser.add_argument("runs", type=Path, nargs="?", help="RUNS_DIR")
+    parser.add_argument(
+        "--after-shipped", nargs=2, action="append", metavar=("STAGE", "RUN_DIR"), default=[]
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=MODELS,
+        help="folder for the weights and manifest (default: the package's models folder)",
+    )
     args = parser.parse_args()
     manifest = _Manifest()
-    if args.after_shipped is not None:
+    if args.after_shipped:
+        if args.runs is not None:
+            parser.error("give RUNS_DIR or --after-shipped, not both")
         manifest.add_exported(json.loads(MANIFEST.read_text()))
-        if args.after_shipped in manifest.stages:
-            parser.error(f"the shipped model already has a stage {args.after_shipped!r}")
-        manifest.add_stage(args.after_shipped, args.runs)
-        _write(args.runs / "weights.safetensors", manifest, args.after_shipped)
+        for stage, folder in args.after_shipped:
+            if stage in manifest.stages:
+                parser.error(f"the manifest already has a stage {stage!r}")
+            manifest.add_stage(stage, Path(folder))
+        stage, folder = args.after_shipped[-1]
+        _write(Path(folder) / "weights.safetensors", manifest, stage, args.out)
         return
+    if args.runs is None:
+        parser.error("give RUNS_DIR or --after-shipped STAGE RUN_DIR")
     present = [s for s in STAGES if s not in OPTIONAL_STAGES or (args.runs / s).is_dir()]
     for stage in present:
         manifest.add_stage(stage, args.runs / stage)
-    _write(args.runs / present[-1] / "weights.safetensors", manifest, present[-1])
+    _write(args.runs / present[-1] / "weights.safetensors", manifest, present[-1], args.out)
 
 
 if __name__ == "__main__":
