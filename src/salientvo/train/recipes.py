@@ -24,7 +24,6 @@ from salientvo.train.config import (
     SubStage,
 )
 from salientvo.train.losses import PoseLossForm
-from salientvo.vo.config import CPU_PRESET
 
 
 @dataclass(frozen=True)
@@ -67,6 +66,12 @@ def _paper() -> Recipe:
 PAPER_RECIPE = _paper()
 
 
+#: the unroll's patch lifetime in `small` and the recipes derived from it: the CPU preset's
+#: when the recipe was set (model v3's odometry). The preset's patches have lived 4 frames
+#: since; the recipes keep 8 so that a run of any of them trains what it trained before.
+SMALL_PATCH_LIFETIME = 8
+
+
 def _small() -> Recipe:
     """The shipped CPU model: the CPU network at 320×240, shorter clips, fewer patches."""
     p = PAPER_RECIPE
@@ -100,7 +105,7 @@ def _small() -> Recipe:
         loss_from_update=0,
         num_random=32,
         nms_radius=1,
-        patch_lifetime=CPU_PRESET.patch_lifetime,
+        patch_lifetime=SMALL_PATCH_LIFETIME,
         scale_switch=ScaleSwitchConfig(window=150, min_relative_decrease=0.05, max_fraction=0.5),
         validate_every=200,
         validation_frames=40,
