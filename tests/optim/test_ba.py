@@ -161,22 +161,27 @@ def assert_scipy_agrees(p: SyntheticBAProblem, ours, axes: torch.Tensor | None =
         lambda x: numpy_residuals(p, x, sqrt_w, rows),
         x0,
         jac="3-point",
-        method="trf",
+        method="lm",
         x_scale="jac",
         xtol=1e-15,
         ftol=1e-15,
         gtol=1e-15,
-        max_nfev=200,
+        max_nfev=2000,
     )
     # Same objective: ½ Σ w r² (ours) equals ½ ‖√w r‖² (scipy's cost) at the solutions.
     ours_cost = 0.5 * float((numpy_residuals(p, _as_tangent(p, ours), sqrt_w, rows) ** 2).sum())
     assert ours_cost == pytest.approx(ref.cost, rel=1e-9)
     d_ref = torch.as_tensor(ref.x[6 * n_free :])
     # Both solvers stop at the same minimum. scipy's 3-point differences have a truncation
-    # error ~h² ≈ 1e-11, which bounds the agreement (seen: 4e-11 relative in inverse depth,
-    # 3e-12 m, 4e-11°); the bounds below leave a 25-100× margin.
+    # error ~h² ≈ 1e-11, which bounds the agreement of the poses (seen: 3e-12 m, 4e-11°; the
+    # bounds below leave a 25-100× margin). Inverse depths along weakly constrained
+    # directions are less certain (the cost is flat there to 1e-15 relative): seen up to
+    # 3e-9 relative, so their bound is 1e-7. The reference is Levenberg-Marquardt
+    # (MINPACK), the same with any number of BLAS threads: scipy's trust-region method
+    # stopped on its step-size test at a point that moved with them (4e-10 m, 7e-9
+    # relative in inverse depth).
     obs = p.observed
-    torch.testing.assert_close(ours.inv_depth[obs], d_ref[obs], rtol=1e-9, atol=0)
+    torch.testing.assert_close(ours.inv_depth[obs], d_ref[obs], rtol=1e-7, atol=0)
     T_ref = p.T_world_cam_init.retract(_tangent_from_scipy(p, ref.x))
     err = max_pose_error(T_ref, ours.T_world_cam)
     assert err.translation_m < 1e-10 and err.rotation_deg < 1e-9
