@@ -67,8 +67,8 @@ PAPER_RECIPE = _paper()
 
 
 #: the unroll's patch lifetime in `small` and the recipes derived from it: the CPU preset's
-#: when the recipe was set (model v3's odometry). The preset's patches have lived 4 frames
-#: since; the recipes keep 8 so that a run of any of them trains what it trained before.
+#: when the recipe was set (model v3's odometry), kept as the recipes' own setting so that
+#: a change of the preset's graph does not change what any of them trains.
 SMALL_PATCH_LIFETIME = 8
 
 
